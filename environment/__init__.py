@@ -1,0 +1,1 @@
+"""The world: loads, arrivals, noise, work, feedback, and its wire and log contract."""

@@ -1,0 +1,9 @@
+"""The one error base of the environment package; messages say what to do next."""
+
+
+class EnvironmentError_(Exception):
+    """Base class; raised for a world configuration or state that cannot be used."""
+
+
+class ConfigError(EnvironmentError_, ValueError):
+    """A parameter outside its accepted range. The message names it, its range and the value."""

@@ -1,0 +1,1 @@
+"""The edges: CLI, batch simulator, process launcher, analysis."""

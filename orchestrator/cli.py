@@ -1,0 +1,68 @@
+"""The `swarm` command line: a thin Typer edge over the packages.
+
+Each command lives in its own module and only parses options, builds a typed
+config and calls into the packages. Usage errors (a bad value, an unknown
+choice) print one line naming the option and exit 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+try:  # recent typer vendors click; older ones use the click package
+    from typer._click import exceptions as click_errors
+except ImportError:  # pragma: no cover
+    from click import exceptions as click_errors
+
+app = typer.Typer(
+    name="swarm",
+    help="Decentralised multi-robot task self-selection: batch simulator, process emulator, analysis.",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def _root() -> None:
+    """Decentralised multi-robot task self-selection: simulate, emulate, analyse."""
+
+
+def _register() -> None:
+    from orchestrator import cmd_sim
+
+    app.command("sim")(cmd_sim.sim)
+    try:
+        from orchestrator import cmd_up
+    except ImportError:  # the emulator arrives in its own module
+        return
+    app.command("up")(cmd_up.up)
+    app.command("robot")(cmd_up.robot)
+
+
+_register()
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: run the app, print usage errors on one line."""
+    try:
+        result = app(args=argv, standalone_mode=False, prog_name="swarm")
+    except click_errors.UsageError as err:
+        where = f" (see '{err.ctx.command_path} --help')" if err.ctx is not None else ""
+        print(f"swarm: error: {err.format_message()}{where}", file=sys.stderr)
+        sys.exit(2)
+    except click_errors.Abort:
+        print("swarm: aborted", file=sys.stderr)
+        sys.exit(130)
+    except click_errors.Exit as err:
+        sys.exit(err.exit_code)
+    except click_errors.ClickException as err:
+        print(f"swarm: error: {err.format_message()}", file=sys.stderr)
+        sys.exit(err.exit_code)
+    sys.exit(result if isinstance(result, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

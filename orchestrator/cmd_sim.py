@@ -1,0 +1,83 @@
+"""`swarm sim`: R repetitions of one configuration in the vectorised batch simulator."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from orchestrator import options as o
+from orchestrator.sim import simulate
+from orchestrator.summary import sim_summary
+
+
+def sim(
+    algorithm: o.AlgorithmOpt = o.Algorithm.threshold,
+    selection: o.SelectionOpt = o.Selection.max,
+    robots: o.RobotsOpt = 30,
+    loads: o.LoadsOpt = "100,200,300,400",
+    noise: o.NoiseOpt = 0.005,
+    arrivals: o.ArrivalsOpt = None,
+    arrival_decay: o.DecayOpt = 1.0,
+    runs: Annotated[int, typer.Option(min=1, help="Independent repetitions R.")] = 10,
+    seed: o.SeedOpt = 0,
+    max_ticks: o.MaxTicksOpt = 10_000,
+    sigma: o.SigmaOpt = 1.0,
+    theta_min: o.ThetaMinOpt = 1.0,
+    theta_max: o.ThetaMaxOpt = 100.0,
+    steepness: o.SteepnessOpt = 2.0,
+    learning_rate: o.LearningRateOpt = 0.2,
+    work_rates: o.WorkRatesOpt = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="With --runs 1: write the run as an MCAP log (the /world topic and per-robot topics)."
+        ),
+    ] = None,
+) -> None:
+    """Run R independent repetitions, vectorised over robots and runs, and summarise them."""
+    cfg = o.build_config(
+        algorithm=algorithm,
+        selection=selection,
+        robots=robots,
+        loads=loads,
+        noise=noise,
+        arrivals=arrivals,
+        arrival_decay=arrival_decay,
+        runs=runs,
+        seed=seed,
+        max_ticks=max_ticks,
+        sigma=sigma,
+        theta_min=theta_min,
+        theta_max=theta_max,
+        steepness=steepness,
+        learning_rate=learning_rate,
+        work_rates=work_rates,
+    )
+    if out is not None and runs != 1:
+        raise typer.BadParameter(
+            f"writes one run; use it with --runs 1 (got --runs {runs})", param_hint="'--out'"
+        )
+    started = time.perf_counter()
+    if out is not None:
+        from orchestrator.simlog import write_sim_log
+
+        result = write_sim_log(cfg, out)
+    else:
+        result = simulate(cfg)
+    elapsed = time.perf_counter() - started
+    optimum = result if cfg.algorithm == "oracle" else simulate(cfg.with_(algorithm="oracle"))
+    summary = sim_summary(result, optimum)
+    summary["wall_s"] = elapsed
+    if json_out:
+        print(json.dumps(summary))
+    else:
+        from orchestrator.report import print_sim_summary
+
+        print_sim_summary(summary, out)

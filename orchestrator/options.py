@@ -1,0 +1,192 @@
+"""The CLI's shared model options (Annotated Typer types) and their parsing into a RunConfig.
+
+`swarm sim` and `swarm up` take the same model options; they are declared once
+here. This module is the CLI edge: it turns text into typed values and domain
+errors into one-line usage errors that name the option.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from enum import StrEnum
+from typing import Annotated
+
+import typer
+
+from environment.errors import ConfigError
+from environment.world import WorldParams
+from orchestrator.config import RunConfig
+from robot.errors import PolicyConfigError
+from robot.policy import PolicyParams
+
+
+class Algorithm(StrEnum):
+    threshold = "threshold"
+    automata = "automata"
+    fixed = "fixed"
+    oracle = "oracle"
+
+
+class Selection(StrEnum):
+    max = "max"
+    random = "random"
+
+
+MODEL = "Model"
+AlgorithmOpt = Annotated[
+    Algorithm, typer.Option(help="Task-selection policy.", rich_help_panel=MODEL)
+]
+SelectionOpt = Annotated[Selection, typer.Option(help="Selection rule.", rich_help_panel=MODEL)]
+RobotsOpt = Annotated[int, typer.Option(min=1, help="Number of robots N.", rich_help_panel=MODEL)]
+LoadsOpt = Annotated[
+    str,
+    typer.Option(
+        help="Initial loads per task, comma-separated integers >= 0.", rich_help_panel=MODEL
+    ),
+]
+NoiseOpt = Annotated[
+    float,
+    typer.Option(
+        min=0.0, help="Perception noise: std of S in s = L(1+S) (eq. 11).", rich_help_panel=MODEL
+    ),
+]
+ArrivalsOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Dynamic mode: initial Poisson rate lambda0, one value or one per task (eq. 13).",
+        rich_help_panel=MODEL,
+    ),
+]
+DecayOpt = Annotated[
+    float,
+    typer.Option(
+        min=0.0,
+        help="Dynamic mode: alpha in lambda(t) = max(0, lambda0 - alpha t).",
+        rich_help_panel=MODEL,
+    ),
+]
+SeedOpt = Annotated[
+    int, typer.Option(min=0, max=2**63 - 1, help="Run seed; every draw derives from it.")
+]
+MaxTicksOpt = Annotated[
+    int, typer.Option(min=1, help="Stop a run that has not cleared after this many ticks.")
+]
+SigmaOpt = Annotated[
+    float, typer.Option(min=0.0, help="RTM threshold step sigma (eqs. 2-3).", rich_help_panel=MODEL)
+]
+ThetaMinOpt = Annotated[float, typer.Option(help="RTM lowest threshold.", rich_help_panel=MODEL)]
+ThetaMaxOpt = Annotated[float, typer.Option(help="RTM highest threshold.", rich_help_panel=MODEL)]
+SteepnessOpt = Annotated[
+    float, typer.Option(help="RTM steepness n > 1 (eq. 1).", rich_help_panel=MODEL)
+]
+LearningRateOpt = Annotated[
+    float, typer.Option(help="LA learning rate lambda in (0, 1) (eqs. 5-6).", rich_help_panel=MODEL)
+]
+WorkRatesOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Heterogeneous team: work rates per task as rows 'a,b,c,d;e,f,g,h' cycled over robots (0 = cannot).",
+        rich_help_panel=MODEL,
+    ),
+]
+
+_INTS = re.compile(r"^\s*\d+\s*(,\s*\d+\s*)*$")
+_NUMBERS = re.compile(r"^\s*[0-9.eE+]+\s*(,\s*[0-9.eE+]+\s*)*$")
+
+
+def parse_loads(text: str) -> tuple[int, ...]:
+    if not _INTS.match(text):
+        raise typer.BadParameter(
+            f"expected comma-separated integers >= 0 such as 100,200,300,400, got {text!r}",
+            param_hint="'--loads'",
+        )
+    return tuple(int(x) for x in text.split(","))
+
+
+def parse_rates(text: str | None) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        if not _NUMBERS.match(text):
+            raise ValueError(text)
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(
+            f"expected one number >= 0 or one per task (e.g. 10 or 10,10,20,20), got {text!r}",
+            param_hint="'--arrivals'",
+        ) from None
+
+
+def parse_work_rates(text: str | None) -> tuple[tuple[int, ...], ...] | None:
+    if text is None:
+        return None
+    rows = [r for r in text.split(";") if r.strip()]
+    if not rows or not all(_INTS.match(r) for r in rows):
+        raise typer.BadParameter(
+            f"expected rows of integers >= 0 separated by ';', e.g. '1,1,1,1;2,0,1,1', got {text!r}",
+            param_hint="'--work-rates'",
+        )
+    return tuple(tuple(int(x) for x in r.split(",")) for r in rows)
+
+
+def option_name(message: str) -> str:
+    """Rewrite a domain error's field names ('max_ticks') as the CLI's (--max-ticks)."""
+    names = {
+        f.name for cls in (RunConfig, WorldParams, PolicyParams) for f in dataclasses.fields(cls)
+    }
+    for name in names:
+        message = message.replace(f"'{name}'", "--" + name.replace("_", "-"))
+    return message.replace("'n_tasks'", "the number of tasks (--loads)")
+
+
+def build_config(
+    *,
+    algorithm: Algorithm,
+    selection: Selection,
+    robots: int,
+    loads: str,
+    noise: float,
+    arrivals: str | None,
+    arrival_decay: float,
+    runs: int,
+    seed: int,
+    max_ticks: int,
+    sigma: float,
+    theta_min: float,
+    theta_max: float,
+    steepness: float,
+    learning_rate: float,
+    work_rates: str | None,
+) -> RunConfig:
+    """Parse and validate; a bad value raises typer.BadParameter naming the option."""
+    load_values = parse_loads(loads)
+    try:
+        world = WorldParams(
+            loads=load_values,
+            noise=noise,
+            arrivals=parse_rates(arrivals),
+            arrival_decay=arrival_decay,
+            max_ticks=max_ticks,
+        )
+        policy = PolicyParams(
+            algorithm="threshold" if algorithm is Algorithm.oracle else algorithm.value,
+            selection=selection.value,
+            n_tasks=len(load_values),
+            theta_min=theta_min,
+            theta_max=theta_max,
+            steepness=steepness,
+            sigma=sigma,
+            learning_rate=learning_rate,
+        )
+        return RunConfig(
+            world=world,
+            policy=policy,
+            algorithm=algorithm.value,
+            robots=robots,
+            runs=runs,
+            seed=seed,
+            work_rates=parse_work_rates(work_rates),
+        )
+    except (ConfigError, PolicyConfigError) as err:
+        raise typer.BadParameter(option_name(str(err))) from None

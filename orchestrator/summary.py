@@ -1,0 +1,35 @@
+"""The measures of a batch of runs, as the JSON contract of `swarm sim --json` names them."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orchestrator.sim import SimResult
+from orchestrator.stats import summarize
+
+
+def sim_summary(result: SimResult, optimum: SimResult) -> dict:
+    """One JSON-ready dict. Makespans of runs that did not clear count as ``max_ticks``."""
+    cfg = result.config
+    makespan = summarize(result.makespan)
+    best = float(np.mean(optimum.makespan))
+    return {
+        "algorithm": cfg.algorithm,
+        "selection": cfg.policy.selection,
+        "robots": cfg.robots,
+        "runs": cfg.runs,
+        "tasks": cfg.world.n_tasks,
+        "loads": list(cfg.world.loads),
+        "noise": cfg.world.noise,
+        "dynamic": cfg.world.dynamic,
+        "cleared": float(np.mean(result.cleared)),
+        "makespan": {k: makespan[k] for k in ("mean", "std", "ci95", "min", "max")},
+        "optimum": best,
+        "ratio": makespan["mean"] / best if best > 0 else None,
+        "work_ticks": float(np.mean(result.work_ticks)),
+        "wasted_ticks": float(np.mean(result.wasted_ticks)),
+        "idle_ticks": float(np.mean(result.idle_ticks)),
+        "switches_per_robot": float(np.mean(result.switches_per_robot)),
+        "decisions": result.decisions,
+        "seed": cfg.seed,
+    }
