@@ -1,0 +1,130 @@
+"""The policies: eqs. 1-3 and 5-9 with both selection rules, as MODEL.md reads them."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from robot import automata, threshold
+from robot import policy as core
+from robot.policy import PolicyParams, RobotKeys
+
+K = 4
+finite = st.floats(0.0, 1e4, allow_nan=False)
+
+
+@given(
+    p_rows=hnp.arrays(np.float64, (6, K), elements=st.floats(0.01, 1.0)),
+    tasks=hnp.arrays(np.int64, (20, 6), elements=st.integers(-1, K - 1)),
+    rewards=hnp.arrays(np.int8, (20, 6), elements=st.integers(0, 1)),
+    lam=st.floats(0.01, 0.99),
+)
+def test_automata_rows_stay_on_the_simplex(p_rows, tasks, rewards, lam):
+    p = p_rows / p_rows.sum(axis=1, keepdims=True)
+    for task, reward in zip(tasks, rewards, strict=True):
+        before = p
+        p = automata.update_probabilities(p, task, reward, lam)
+        assert np.all(p >= 0) and np.all(p <= 1)
+        np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-12)
+        unchanged = (reward == 0) | (task < 0)
+        np.testing.assert_array_equal(p[unchanged], before[unchanged])  # inaction
+
+
+def test_automata_reward_moves_toward_the_chosen_task():
+    p = np.full((1, K), 0.25)
+    p = automata.update_probabilities(p, np.array([2]), np.array([1]), 0.2)
+    np.testing.assert_allclose(p[0], [0.2, 0.2, 0.4, 0.2])  # 0.25 + 0.2 * 0.75 = 0.4
+
+
+@given(
+    theta=hnp.arrays(np.float64, (5, K), elements=st.floats(1.0, 100.0)),
+    performed=hnp.arrays(np.int64, (30, 5), elements=st.integers(-1, K - 1)),
+    sigma=st.floats(0.0, 50.0),
+)
+def test_thresholds_stay_in_bounds(theta, performed, sigma):
+    for task in performed:
+        theta = threshold.update_thresholds(theta, task, sigma, 1.0, 100.0)
+        assert np.all(theta >= 1.0) and np.all(theta <= 100.0)
+
+
+def test_thresholds_fall_for_the_performed_task_and_rise_for_the_others():
+    theta = np.array([[50.0, 50.0, 50.0, 1.0], [50.0, 50.0, 50.0, 100.0]])
+    out = threshold.update_thresholds(theta, np.array([0, -1]), 1.0, 1.0, 100.0)
+    np.testing.assert_array_equal(out, [[49.0, 51.0, 51.0, 2.0], [51.0, 51.0, 51.0, 100.0]])
+
+
+@given(
+    s=hnp.arrays(np.float64, (3, K), elements=finite),
+    t=hnp.arrays(np.float64, (3, K), elements=st.floats(1, 100)),
+)
+def test_response_is_eq_1(s, t):
+    T = threshold.response(s, t, 2.0)
+    np.testing.assert_allclose(T, s**2 / (s**2 + t**2))
+    assert np.all((T >= 0) & (T <= 1)) and np.all(T[s == 0] == 0)
+
+
+def test_max_rule_takes_the_highest_and_idles_on_zero():
+    keys = RobotKeys.make(0, np.arange(3), K)
+    scores = np.array([[0.1, 0.7, 0.2, 0.0], [0.0, 0.0, 0.0, 0.0], [0.3, 0.3, 0.1, 0.3]])
+    choice = core.select_max(scores, keys.tie_break, 0, may_idle=True)
+    assert choice[0] == 1 and choice[1] == -1 and choice[2] in (0, 1, 3)
+
+
+def test_max_rule_breaks_ties_uniformly():
+    n = 40_000
+    keys = RobotKeys.make(9, np.arange(n), K)
+    choice = core.select_max(np.full((n, K), 0.25), keys.tie_break, 5, may_idle=False)
+    counts = np.bincount(choice, minlength=K) / n
+    assert np.all(np.abs(counts - 0.25) < 0.01)
+
+
+def test_random_rule_samples_by_inversion_with_leftover_idle():
+    n = 100_000
+    keys = RobotKeys.make(4, np.arange(n), K)
+    # RTM: sum T < 1, so the leftover mass 0.4 is "do nothing"
+    choice = core.select_random(
+        np.tile([0.1, 0.2, 0.0, 0.3], (n, 1)), keys.select, 1, may_idle=True
+    )
+    freq = np.array([np.mean(choice == j) for j in (-1, 0, 1, 2, 3)])
+    np.testing.assert_allclose(freq, [0.4, 0.1, 0.2, 0.0, 0.3], atol=0.005)
+    # RTM with sum T > 1 normalises by the sum; LA never idles
+    choice = core.select_random(
+        np.tile([1.0, 1.0, 0.0, 2.0], (n, 1)), keys.select, 2, may_idle=True
+    )
+    np.testing.assert_allclose(
+        np.bincount(choice, minlength=K) / n, [0.25, 0.25, 0, 0.5], atol=0.005
+    )
+    choice = core.select_random(
+        np.tile([0.5, 0.0, 0.25, 0.25], (n, 1)), keys.select, 3, may_idle=False
+    )
+    assert choice.min() >= 0
+    np.testing.assert_allclose(
+        np.bincount(choice, minlength=K) / n, [0.5, 0, 0.25, 0.25], atol=0.005
+    )
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**63 - 1),
+    algorithm=st.sampled_from(["threshold", "automata", "fixed"]),
+    selection=st.sampled_from(["max", "random"]),
+    robot=st.integers(0, 7),
+    run=st.integers(0, 2),
+    tick=st.integers(0, 1000),
+)
+def test_one_robot_call_equals_its_row_of_the_batch(seed, algorithm, selection, robot, run, tick):
+    params = PolicyParams(algorithm=algorithm, selection=selection)
+    batch_keys = RobotKeys.make(seed, np.arange(8), K, run=np.arange(3))
+    one_keys = RobotKeys.make(seed, np.array([robot]), K, run=run)
+    batch_state = core.initial_state(params, batch_keys)
+    one_state = core.initial_state(params, one_keys)
+    np.testing.assert_array_equal(one_state[0], batch_state[run, robot])
+    rng = np.random.default_rng(seed % 1000)
+    stimulus = rng.uniform(0, 200, size=(3, 8, K)) * (rng.uniform(size=(3, 8, K)) > 0.2)
+    batch_choice = core.choose_task(params, batch_state, stimulus, batch_keys, tick)
+    one_choice = core.choose_task(params, one_state, stimulus[run, robot][None], one_keys, tick)
+    assert one_choice[0] == batch_choice[run, robot]
+    reward = (rng.uniform(size=(3, 8)) > 0.5).astype(np.int8)
+    batch_next = core.learn(params, batch_state, batch_choice, reward)
+    one_next = core.learn(params, one_state, one_choice, reward[run, robot][None])
+    np.testing.assert_array_equal(one_next[0], batch_next[run, robot])

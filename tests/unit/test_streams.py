@@ -1,0 +1,54 @@
+"""The counter-based streams: pure functions of their coordinates, with the right laws."""
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from environment import streams
+from environment.streams import Purpose
+
+seeds = st.integers(min_value=0, max_value=2**63 - 1)
+
+
+@given(seed=seeds, tick=st.integers(0, 10**6), robot=st.integers(0, 10**5))
+def test_a_draw_depends_only_on_its_coordinates(seed, tick, robot):
+    batch = streams.stream_key(
+        seed, 0, Purpose.NOISE, robot=np.arange(robot + 3)[:, None], task=np.arange(4)
+    )
+    single = streams.stream_key(
+        seed, 0, Purpose.NOISE, robot=np.array([[robot]]), task=np.arange(4)
+    )
+    assert np.array_equal(streams.normal(batch, tick)[robot], streams.normal(single, tick)[0])
+    assert np.array_equal(streams.uniform(batch, tick)[robot], streams.uniform(single, tick)[0])
+
+
+def test_uniform_and_normal_have_their_moments():
+    key = streams.stream_key(
+        3, 0, Purpose.NOISE, robot=np.arange(50_000)[:, None], task=np.arange(4)
+    )
+    u = streams.uniform(key, 7)
+    assert u.min() >= 0 and u.max() < 1
+    assert abs(u.mean() - 0.5) < 0.005 and abs(u.var() - 1 / 12) < 0.002
+    z = streams.normal(key, 7)
+    assert abs(z.mean()) < 0.01 and abs(z.std() - 1) < 0.01
+    assert abs(np.mean(np.abs(z) > 1.96) - 0.05) < 0.003
+
+
+def test_streams_differ_by_purpose_tick_and_seed():
+    def draw(seed=1, purpose=Purpose.SELECT, tick=0):
+        return streams.uniform(streams.stream_key(seed, 0, purpose, robot=np.arange(1000)), tick)
+
+    base = draw()
+    for other in (draw(seed=2), draw(purpose=Purpose.TIE_BREAK), draw(tick=1)):
+        assert abs(np.corrcoef(base, other)[0, 1]) < 0.1
+        assert not np.array_equal(base, other)
+
+
+def test_poisson_matches_its_rate():
+    key = streams.stream_key(5, 0, Purpose.ARRIVAL, robot=np.arange(40_000))
+    for lam in (0.5, 10.0, 20.0, 150.0):
+        k = streams.poisson(key, 3, np.full(key.shape, lam))
+        assert k.min() >= 0
+        assert abs(k.mean() - lam) < 4 * np.sqrt(lam / key.size) + 1e-9
+        assert abs(k.var() / lam - 1) < 0.05
+    assert streams.poisson(key, 3, np.zeros(key.shape)).sum() == 0
