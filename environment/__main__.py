@@ -1,0 +1,58 @@
+"""`python -m environment`: the environment process (the orchestrator starts it).
+
+Reads the run description (model config and emulation settings) from a JSON
+file, opens the hub, runs to the end and prints one ``SUMMARY {json}`` line.
+Exit codes: 0 done, 2 bad input, 3 the bus could not be set up, 4 robots did
+not join in time, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+from environment import bus
+from environment.emulation import Emulation
+from environment.errors import ConfigError
+from environment.node import main_loop, print_summary
+
+
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m environment", description=__doc__)
+    parser.add_argument("--listen", action="append", required=True, help="endpoint(s) to listen on")
+    parser.add_argument("--run-id", required=True)
+    parser.add_argument("--spec", required=True, help="JSON file: {config, emulation, metadata}")
+    parser.add_argument("--log", required=True, help="the MCAP file to write")
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        with open(args.spec) as f:
+            spec = json.load(f)
+        emulation = Emulation.from_dict(spec["emulation"])
+        summary = main_loop(
+            args.listen, args.run_id, spec["config"], emulation, args.log, spec.get("metadata", {})
+        )
+    except (ConfigError, KeyError, ValueError, OSError) as err:
+        print(f"environment: bad run description {args.spec}: {err}", file=sys.stderr)
+        return 2
+    except bus.BusError as err:
+        print(f"environment: {err}", file=sys.stderr)
+        return 3
+    except TimeoutError as err:
+        print(f"environment: {err}", file=sys.stderr)
+        return 4
+    except KeyboardInterrupt:
+        print("environment: interrupted; the log is closed and readable", file=sys.stderr)
+        return 130
+    print_summary(summary)
+    return 130 if summary.get("interrupted") else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

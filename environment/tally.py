@@ -1,0 +1,69 @@
+"""Which choices count for which tick: the environment's rules for a message-passing world.
+
+Pure bookkeeping, no Zenoh. A choice for tick t that arrives
+
+- while t is open counts for t (``in_time``);
+- during t + 1 is *late*: in asynchronous mode it counts for the tick it arrives
+  in unless the robot's own choice for t + 1 arrives too (the fresher one wins);
+  in lockstep it is dropped (the robot already counted as idle for t);
+- later than that is for a tick long gone, and is rejected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+IN_TIME, LATE, DROPPED = "in_time", "late", "dropped"
+
+
+@dataclass
+class Counted:
+    task: int
+    decided_tick: int  # the tick whose observation the robot answered
+    status: str  # IN_TIME or LATE
+
+
+@dataclass
+class Tally:
+    """The choices collected for the open tick."""
+
+    tick: int
+    lockstep: bool
+    n_tasks: int
+    expected: set[int] = field(default_factory=set)  # lockstep: members still to answer
+    counted: dict[int, Counted] = field(default_factory=dict)
+
+    def check(self, robot: int, tick: int, task: int, members: set[int]) -> str | None:
+        """Why this choice must be rejected, or None if it is acceptable."""
+        if robot not in members:
+            return f"robot {robot} is not a member of the run (never joined, left or crashed)"
+        if not -1 <= task < self.n_tasks:
+            return f"unknown task index {task} (tasks are 0..{self.n_tasks - 1}, -1 idle)"
+        if tick > self.tick:
+            return f"choice for future tick {tick} (open tick is {self.tick})"
+        if tick < self.tick - 1:
+            return f"choice for tick {tick}, long gone (open tick is {self.tick})"
+        previous = self.counted.get(robot)
+        if previous is not None and previous.decided_tick == tick:
+            return f"duplicate choice for tick {tick}"
+        return None
+
+    def offer(self, robot: int, tick: int, task: int) -> str:
+        """Record an accepted choice; returns how it counts (IN_TIME, LATE or DROPPED)."""
+        if tick == self.tick:
+            self.counted[robot] = Counted(task, tick, IN_TIME)
+            self.expected.discard(robot)
+            return IN_TIME
+        if self.lockstep or robot in self.counted:  # lockstep, or a fresher one is in
+            return DROPPED
+        self.counted[robot] = Counted(task, tick, LATE)
+        return LATE
+
+    def forget(self, robot: int) -> None:
+        """A robot left or crashed: stop waiting for it; its choice no longer counts."""
+        self.expected.discard(robot)
+        self.counted.pop(robot, None)
+
+    @property
+    def complete(self) -> bool:
+        return not self.expected

@@ -1,0 +1,257 @@
+"""`swarm up`: one emulated run, every robot its own process; `swarm robot`: robots for a remote run."""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from environment.emulation import Crash, Emulation
+from environment.errors import ConfigError
+from orchestrator import options as o
+
+EMU = "Emulation"
+_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+_LISTEN = re.compile(r"^(?P<host>[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
+
+
+def _parse_delay(text: str | None) -> tuple[float, float]:
+    if text is None:
+        return 0.0, 0.0
+    try:
+        parts = [float(x) for x in text.split(",")]
+        if len(parts) not in (1, 2) or min(parts) < 0:
+            raise ValueError
+    except ValueError:
+        raise typer.BadParameter(
+            f"expected MEAN or MEAN,JITTER in ms, both >= 0 (e.g. 5,2), got {text!r}",
+            param_hint="'--delay-ms'",
+        ) from None
+    return parts[0], parts[1] if len(parts) == 2 else 0.0
+
+
+def _parse_listen(text: str) -> tuple[str, int]:
+    match = _LISTEN.match(text)
+    if match is None or int(match["port"]) > 65535:
+        raise typer.BadParameter(
+            f"expected HOST:PORT such as 127.0.0.1:7447 (port 0: any free one), got {text!r}",
+            param_hint="'--listen'",
+        )
+    return match["host"], int(match["port"])
+
+
+def up(
+    robots: o.RobotsOpt = 30,
+    algorithm: o.AlgorithmOpt = o.Algorithm.threshold,
+    selection: o.SelectionOpt = o.Selection.max,
+    loads: o.LoadsOpt = "100,200,300,400",
+    noise: o.NoiseOpt = 0.005,
+    arrivals: o.ArrivalsOpt = None,
+    arrival_decay: o.DecayOpt = 1.0,
+    seed: o.SeedOpt = 0,
+    max_ticks: o.MaxTicksOpt = 10_000,
+    sigma: o.SigmaOpt = 1.0,
+    theta_min: o.ThetaMinOpt = 1.0,
+    theta_max: o.ThetaMaxOpt = 100.0,
+    steepness: o.SteepnessOpt = 2.0,
+    learning_rate: o.LearningRateOpt = 0.2,
+    work_rates: o.WorkRatesOpt = None,
+    lockstep: Annotated[
+        bool,
+        typer.Option(
+            help="Wait for every live robot's choice before the next tick.", rich_help_panel=EMU
+        ),
+    ] = False,
+    tick_ms: Annotated[
+        float,
+        typer.Option(
+            min=0.1, help="Asynchronous mode: the environment's tick period.", rich_help_panel=EMU
+        ),
+    ] = 20.0,
+    timeout_ms: Annotated[
+        float,
+        typer.Option(
+            min=1,
+            help="Lockstep: a robot silent this long counts as idle for the tick.",
+            rich_help_panel=EMU,
+        ),
+    ] = 1000.0,
+    loss: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            max=0.99,
+            help="Probability that each observation and each choice is lost.",
+            rich_help_panel=EMU,
+        ),
+    ] = 0.0,
+    delay_ms: Annotated[
+        str | None,
+        typer.Option(
+            help="Per-message delivery delay on the robot side: MEAN[,JITTER] ms.",
+            rich_help_panel=EMU,
+        ),
+    ] = None,
+    crash: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="K@T: kill K robots (chosen by the seed) at tick T. Repeatable.",
+            rich_help_panel=EMU,
+        ),
+    ] = None,
+    log_dir: Annotated[Path, typer.Option(help="Where the run's MCAP log goes.")] = Path("logs"),
+    run_id: Annotated[
+        str | None,
+        typer.Option(help="Name of the run (letters, digits, . _ -); default: time and seed."),
+    ] = None,
+    listen: Annotated[
+        str,
+        typer.Option(
+            help="HOST:PORT the environment's hub listens on; use a LAN address for robots on other machines.",
+            rich_help_panel=EMU,
+        ),
+    ] = "127.0.0.1:0",
+    spawn: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="Robots to start on this machine (default: all); the rest join with 'swarm robot'.",
+            rich_help_panel=EMU,
+        ),
+    ] = None,
+    join_timeout_s: Annotated[
+        float,
+        typer.Option(
+            min=1.0,
+            help="Give up when the robots have not all joined by then.",
+            rich_help_panel=EMU,
+        ),
+    ] = 60.0,
+    quiet: Annotated[bool, typer.Option(help="No live progress display.")] = False,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the summary as one JSON object.")
+    ] = False,
+) -> None:
+    """Run the process emulator: an environment hub and one OS process per robot, over Zenoh."""
+    if algorithm is o.Algorithm.oracle:
+        raise typer.BadParameter(
+            "oracle is a central allocator with no robots of its own; use it in 'swarm sim'",
+            param_hint="'--algorithm'",
+        )
+    cfg = o.build_config(
+        algorithm=algorithm,
+        selection=selection,
+        robots=robots,
+        loads=loads,
+        noise=noise,
+        arrivals=arrivals,
+        arrival_decay=arrival_decay,
+        runs=1,
+        seed=seed,
+        max_ticks=max_ticks,
+        sigma=sigma,
+        theta_min=theta_min,
+        theta_max=theta_max,
+        steepness=steepness,
+        learning_rate=learning_rate,
+        work_rates=work_rates,
+    )
+    mean, jitter = _parse_delay(delay_ms)
+    try:
+        emu = Emulation(
+            lockstep=lockstep,
+            tick_ms=tick_ms,
+            timeout_ms=timeout_ms,
+            loss=loss,
+            delay_ms=mean,
+            jitter_ms=jitter,
+            join_timeout_s=join_timeout_s,
+            crashes=tuple(Crash.parse(c) for c in crash or ()),
+        )
+    except ConfigError as err:
+        raise typer.BadParameter(o.option_name(str(err))) from None
+    run_id = run_id or time.strftime("%Y%m%d-%H%M%S") + f"-s{seed}"
+    if not _RUN_ID.match(run_id):
+        raise typer.BadParameter(
+            f"use letters, digits, '.', '_' or '-' (up to 64), got {run_id!r}",
+            param_hint="'--run-id'",
+        )
+    host, port = _parse_listen(listen)
+    spawn = robots if spawn is None else spawn
+    if spawn > robots:
+        raise typer.BadParameter(
+            f"cannot start more robots ({spawn}) than the run has (--robots {robots})",
+            param_hint="'--spawn'",
+        )
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f"{run_id}.mcap"
+    if log_path.exists():
+        raise typer.BadParameter(
+            f"{log_path} exists already; pick another --run-id or --log-dir",
+            param_hint="'--run-id'",
+        )
+    from orchestrator.emulate import run_emulation
+
+    summary = run_emulation(
+        cfg,
+        emu,
+        run_id=run_id,
+        host=host,
+        port=port,
+        spawn=spawn,
+        log_path=log_path,
+        live=not quiet and not json_out,
+    )
+    if json_out:
+        print(json.dumps(summary))
+    else:
+        from orchestrator.report import print_up_summary
+
+        print_up_summary(summary)
+    if summary.get("interrupted"):
+        raise typer.Exit(130)
+    if summary.get("error"):
+        raise typer.Exit(1)
+
+
+def robot(
+    connect: Annotated[
+        str, typer.Option(help="The environment's endpoint, e.g. tcp/192.168.1.10:7447.")
+    ],
+    run_id: Annotated[str, typer.Option(help="The run to join (printed by 'swarm up').")],
+    ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
+) -> None:
+    """Start robot processes on this machine for a run whose environment runs elsewhere."""
+    from environment.bus import _check_endpoint
+    from orchestrator.launch import RobotFleet, parse_ids
+
+    try:
+        _check_endpoint(connect, "connect")
+        robot_ids = parse_ids(ids)
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
+    fleet = RobotFleet(connect, run_id)
+    fleet.start(robot_ids)
+    print(
+        f"started {len(robot_ids)} robots on {socket.gethostname()} for run {run_id} at {connect}",
+        file=sys.stderr,
+    )
+    try:
+        while fleet.alive():
+            fleet.wait(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        codes = fleet.stop()
+    bad = {r: c for r, c in codes.items() if c not in (0, None, -signal.SIGKILL)}
+    if bad:
+        print(f"robots that failed (id: exit code): {bad}", file=sys.stderr)
+        raise typer.Exit(1)

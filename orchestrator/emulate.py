@@ -1,0 +1,122 @@
+"""One emulated run from start to end: hub, robots, live view, shutdown, summary.
+
+The orchestrator is an edge: it starts the processes, watches the bus like any
+other client, and stops everything (the environment decides nothing for it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import signal
+import socket
+import tempfile
+import time
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+from environment import bus
+from environment.emulation import Emulation
+from orchestrator.config import RunConfig
+from orchestrator.launch import EnvironmentProcess, RobotFleet, send_signal
+
+
+def _versions() -> dict:
+    found = {"python": platform.python_version()}
+    for name in ("swarm", "eclipse-zenoh", "numpy", "msgpack", "mcap"):
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            found[name] = "unknown"
+    return found
+
+
+def run_emulation(
+    cfg: RunConfig,
+    emu: Emulation,
+    *,
+    run_id: str,
+    host: str,
+    port: int,
+    spawn: int,
+    log_path: Path,
+    live: bool,
+) -> dict:
+    """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary."""
+    started_ns = time.time_ns()
+    if port == 0:
+        port = bus.free_tcp_port() if host in ("127.0.0.1", "localhost") else 7447
+    listen = bus.endpoint(host, port)
+    connect = bus.endpoint("127.0.0.1" if host in ("0.0.0.0", "localhost") else host, port)
+    config = cfg.to_dict()
+    metadata = {
+        "config": config,
+        "emulation": emu.to_dict(),
+        "run_id": run_id,
+        "seed": cfg.seed,
+        "versions": _versions(),
+        "host": socket.gethostname(),
+        "listen": listen,
+        "mode": "lockstep" if emu.lockstep else "async",
+        "source": "emulator",
+        "started_ns": started_ns,
+    }
+    spec = {"config": config, "emulation": emu.to_dict(), "metadata": {"run": metadata}}
+    with tempfile.NamedTemporaryFile("w", suffix=".json", prefix="swarm-spec-", delete=False) as f:
+        json.dump(spec, f)
+    env = EnvironmentProcess(listen, run_id, f.name, str(log_path))
+    fleet = RobotFleet(connect, run_id)
+    watcher = None
+    interrupted = False
+    try:
+        fleet.start(range(spawn))
+        watcher = _watch(env, connect, run_id, cfg, live)
+    except KeyboardInterrupt:
+        interrupted = True
+        send_signal(env.proc.pid, signal.SIGINT)
+    finally:
+        if watcher is not None:
+            watcher.close()
+        code = env.finish(timeout_s=30.0)
+        fleet.stop()
+        os.unlink(f.name)
+    summary = env.summary() or {"error": f"the environment exited with code {code} and no summary"}
+    summary["interrupted"] = interrupted or bool(summary.get("interrupted"))
+    summary["environment_exit_code"] = code
+    summary["log"] = str(log_path)
+    summary["startup_s"] = (
+        (summary["first_tick_ns"] - started_ns) / 1e9 if "first_tick_ns" in summary else None
+    )
+    summary.update(_optimum(cfg, summary))
+    return summary
+
+
+def _watch(env: EnvironmentProcess, connect: str, run_id: str, cfg: RunConfig, live: bool):
+    from orchestrator.live import Watcher, render
+
+    watcher = Watcher(connect, run_id)
+    if not live:
+        while env.poll() is None:
+            time.sleep(0.1)
+        return watcher
+    from rich.live import Live
+
+    initial = list(cfg.world.loads)
+    with Live(
+        render(run_id, None, None, 0.0, initial), refresh_per_second=8, transient=False
+    ) as view:
+        while env.poll() is None:
+            status, world = watcher.get("status"), watcher.get("world")
+            rate = watcher.tick_rate(status["tick"]) if status else 0.0
+            view.update(render(run_id, world, status, rate, initial))
+            time.sleep(0.125)
+    return watcher
+
+
+def _optimum(cfg: RunConfig, summary: dict) -> dict:
+    from orchestrator.sim import simulate
+
+    best = float(simulate(cfg.with_(algorithm="oracle", runs=1)).makespan[0])
+    makespan = summary.get("makespan")
+    return {"optimum": best, "ratio": makespan / best if makespan and best else None}

@@ -1,0 +1,147 @@
+"""Starting and stopping the processes of an emulated run.
+
+The environment is a subprocess (``python -m environment``). Robots are started
+from a ``forkserver`` multiprocessing context whose server preloads the robot
+module (numpy, msgpack, zenoh imported, no session opened): each robot is still
+its own OS process with its own Zenoh session, opened after the fork, but
+thirty of them no longer each pay the imports on two cores. Shutdown escalates:
+ask (stop message or SIGINT), wait, SIGKILL. Nothing is left behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterable
+
+_CONTEXT = None
+
+
+def _robot_context():
+    global _CONTEXT
+    if _CONTEXT is None:
+        _CONTEXT = multiprocessing.get_context("forkserver")
+        _CONTEXT.set_forkserver_preload(["robot.node"])
+    return _CONTEXT
+
+
+def _robot_main(connect: str, run_id: str, robot: int) -> None:
+    from robot.node import run_robot
+
+    sys.exit(run_robot(connect, run_id, robot))
+
+
+class RobotFleet:
+    """The robot processes this machine runs for one run."""
+
+    def __init__(self, connect: str, run_id: str) -> None:
+        self.connect, self.run_id = connect, run_id
+        self.processes: dict[int, multiprocessing.Process] = {}
+
+    def start(self, ids: Iterable[int]) -> None:
+        ctx = _robot_context()
+        for robot in ids:
+            proc = ctx.Process(
+                target=_robot_main,
+                args=(self.connect, self.run_id, robot),
+                name=f"robot-{robot}",
+                daemon=False,
+            )
+            proc.start()
+            self.processes[robot] = proc
+
+    def alive(self) -> int:
+        return sum(p.is_alive() for p in self.processes.values())
+
+    def wait(self, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        for proc in self.processes.values():
+            proc.join(max(0.0, deadline - time.monotonic()))
+        return self.alive() == 0
+
+    def stop(self, grace_s: float = 5.0) -> dict[int, int | None]:
+        """SIGINT the ones still running, wait, SIGKILL the rest; returns exit codes."""
+        for proc in self.processes.values():
+            if proc.is_alive():
+                send_signal(proc.pid, signal.SIGINT)
+        if not self.wait(grace_s):
+            for proc in self.processes.values():
+                if proc.is_alive():
+                    proc.kill()
+            self.wait(5.0)
+        return {robot: p.exitcode for robot, p in self.processes.items()}
+
+
+class EnvironmentProcess:
+    """The environment subprocess."""
+
+    def __init__(self, listen: str, run_id: str, spec_path: str, log_path: str) -> None:
+        cmd = [
+            sys.executable,
+            "-m",
+            "environment",
+            "--listen",
+            listen,
+            "--run-id",
+            run_id,
+            "--spec",
+            spec_path,
+            "--log",
+            log_path,
+        ]
+        # stdout carries only the final SUMMARY line; errors go straight to the user's stderr
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        self.stdout = ""
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def finish(self, timeout_s: float) -> int:
+        """Wait for it to end by itself, then SIGINT, then SIGKILL; collect its output."""
+        for sig, wait_s in ((None, timeout_s), (signal.SIGINT, 10.0), (signal.SIGKILL, 5.0)):
+            if sig is not None and self.proc.poll() is None:
+                send_signal(self.proc.pid, sig)
+            try:
+                out, _ = self.proc.communicate(timeout=wait_s)
+                self.stdout += out or ""
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        return self.proc.returncode
+
+    def summary(self) -> dict | None:
+        import json
+
+        for line in reversed(self.stdout.splitlines()):
+            if line.startswith("SUMMARY "):
+                return json.loads(line[len("SUMMARY ") :])
+        return None
+
+
+def send_signal(pid: int, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, sig)
+
+
+def parse_ids(text: str) -> list[int]:
+    """``0-9,12,20-21`` to a sorted list of robot ids."""
+    ids: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        lo, _, hi = part.partition("-")
+        if not lo.isdigit() or (hi and not hi.isdigit()):
+            raise ValueError(f"robot ids must look like 0-9,12: {text!r}")
+        a, b = int(lo), int(hi or lo)
+        if b < a:
+            raise ValueError(f"empty id range {part!r} in {text!r}")
+        ids.update(range(a, b + 1))
+    if not ids:
+        raise ValueError(f"no robot ids in {text!r}")
+    return sorted(ids)

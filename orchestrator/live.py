@@ -1,0 +1,82 @@
+"""Watching a run on the bus: the latest world and status messages, drawn with rich.
+
+A watcher is just another Zenoh client: it subscribes to ``swarm/<run>/world``
+and ``swarm/<run>/status`` and keeps the latest of each (the callbacks only
+store bytes; decoding and drawing happen in the caller's loop).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+from rich.console import Group
+from rich.table import Table
+from rich.text import Text
+
+from environment import bus
+from environment import protocol as wire
+
+
+class Watcher:
+    def __init__(self, connect: str, run_id: str) -> None:
+        self.session = bus.open_session(
+            bus.make_config("client", connect=[connect]), timeout_s=15.0
+        )
+        self.latest: dict[str, bytes] = {}
+        self._subs = [
+            self.session.declare_subscriber(wire.topic_key(run_id, topic), self._keeper(topic))
+            for topic in ("world", "status")
+        ]
+        self._rate: list[tuple[float, int]] = []
+
+    def _keeper(self, topic: str):
+        def keep(sample) -> None:
+            self.latest[topic] = sample.payload.to_bytes()
+
+        return keep
+
+    def get(self, topic: str) -> dict | None:
+        raw = self.latest.get(topic)
+        return None if raw is None else json.loads(raw)
+
+    def tick_rate(self, tick: int) -> float:
+        now = time.monotonic()
+        self._rate.append((now, tick))
+        self._rate = [(t, k) for t, k in self._rate if now - t <= 2.0]
+        (t0, k0), (t1, k1) = self._rate[0], self._rate[-1]
+        return (k1 - k0) / (t1 - t0) if t1 > t0 else 0.0
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self.session.close()
+
+
+def render(
+    run_id: str, world: dict | None, status: dict | None, rate: float, initial: list[int]
+) -> Group:
+    header = Text(f"swarm up — run {run_id}", style="bold")
+    if status is None:
+        return Group(header, Text("starting the environment..."))
+    if status["phase"] == "waiting":
+        return Group(
+            header, Text(f"waiting for robots: {status['alive']}/{status['expected']} joined")
+        )
+    table = Table(show_header=True, header_style="bold", expand=False)
+    table.add_column("task")
+    table.add_column("load", justify="right")
+    table.add_column("robots on", justify="right")
+    table.add_column("", min_width=30)
+    loads = (world or status)["loads"]
+    on = (world or {}).get("robots_on", [0] * len(loads))
+    top = max(max(initial, default=1), max(loads, default=1), 1)
+    for j, (load, n) in enumerate(zip(loads, on, strict=False)):
+        bar = "█" * int(round(30 * load / top))
+        table.add_row(str(j), str(load), str(n), Text(bar, style="cyan"))
+    line = Text(
+        f"tick {status['tick']}   {rate:6.1f} ticks/s   alive {status['alive']}/{status['expected']}   "
+        f"lost {status['lost_obs'] + status['lost_choices']}   late {status['choices_late']}   "
+        f"dropped {status['choices_dropped']}   rejected {status['rejected']}   crashes {status['crashes']}"
+    )
+    return Group(header, table, line)

@@ -1,0 +1,235 @@
+"""The robot process: a thin Zenoh node around one policy of the core.
+
+It receives its own observation, decides alone, and publishes its choice with
+the state it decided with. It knows nothing of other robots: it subscribes only
+to ``swarm/<run>/to/<id>/*``. Lean imports (no typer, rich or matplotlib), so
+thirty of them start fast on two cores.
+
+Lifecycle: declare a liveliness token, say hello until welcomed (the welcome
+carries the run's configuration), then answer observations until told to stop,
+killed (an injected crash), or the environment has been gone for a while.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import os
+import signal
+import socket
+import sys
+import time
+
+import numpy as np
+import zenoh
+
+from environment import bus
+from environment import protocol as wire
+from robot import policy as core
+from robot.faults import FaultParams, Injector
+
+HELLO_EVERY_S = 0.25
+ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
+WAIT_S = 0.5
+
+
+class Stop(Exception):
+    """Raised by the signal handler to unwind the loop cleanly."""
+
+
+class RobotNode:
+    """One robot: its Zenoh entities, its policy state, its injected faults."""
+
+    def __init__(self, session, run_id: str, robot: int) -> None:
+        self.run_id, self.robot = run_id, robot
+        self.session = session
+        self.inbox = bus.declare_fifo_subscriber(session, wire.to_robot_key(run_id, robot, "*"))
+        key = lambda kind: wire.robot_key(run_id, robot, kind)  # noqa: E731
+        self.pub_hello = bus.declare_reliable_publisher(session, key("hello"))
+        self.pub_choice = bus.declare_reliable_publisher(session, key("choice"))
+        self.pub_report = bus.declare_reliable_publisher(session, key("report"))
+        self.token = session.liveliness().declare_token(wire.alive_key(run_id, robot))
+        self.env_seen_gone: float | None = None
+        self.env_watch = session.liveliness().declare_subscriber(
+            wire.alive_key(run_id, "env"), self._on_env_token, history=True
+        )
+        self.params: core.PolicyParams | None = None
+        self.pending: list[tuple[float, int, str, object]] = []  # (due, seq, kind, item)
+        self._seq = 0
+        self.last_tick = -1
+        self.last_feedback_tick = -1
+        self.stopped = False
+
+    def _on_env_token(self, sample) -> None:  # a Zenoh callback: only set a flag
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        self.env_seen_gone = time.monotonic() if gone else None
+
+    # --- lifecycle ------------------------------------------------------------------------
+
+    def join(self) -> None:
+        hello = wire.Hello(self.robot, os.getpid(), socket.gethostname(), _version()).encode()
+        while self.params is None:
+            self.pub_hello.put(hello)
+            for sample in bus.drain(self.inbox, HELLO_EVERY_S):
+                self._dispatch(sample)
+                if self.stopped:
+                    return
+            self._check_env()
+
+    def _welcome(self, msg: wire.Welcome) -> None:
+        config = msg.config
+        self.params = core.PolicyParams(**config["policy"])
+        self.algorithm = config["algorithm"]
+        self.keys = core.RobotKeys.make(
+            int(config["seed"]), np.array([self.robot]), self.params.n_tasks
+        )
+        self.state = core.initial_state(self.params, self.keys)
+        self.faults = Injector(
+            FaultParams.from_dict(config.get("faults", {})), int(config["seed"]), self.robot
+        )
+
+    def run(self) -> None:
+        self.join()
+        while not self.stopped:
+            for sample in bus.drain(self.inbox, self._wait_s()):
+                self._dispatch(sample)
+            self._release_due()
+            self._check_env()
+
+    def _check_env(self) -> None:
+        gone = self.env_seen_gone
+        if gone is not None and time.monotonic() - gone > ENV_GONE_S:
+            print(f"robot {self.robot}: the environment is gone; leaving", file=sys.stderr)
+            self.stopped = True
+
+    def _wait_s(self) -> float:
+        if not self.pending:
+            return WAIT_S
+        return min(WAIT_S, max(0.0, self.pending[0][0] - time.monotonic()))
+
+    # --- messages -------------------------------------------------------------------------
+
+    def _dispatch(self, sample) -> None:
+        kind = str(sample.key_expr).rsplit("/", 1)[-1]
+        cls = wire.BY_KIND.get(kind)
+        if cls is None:
+            return
+        try:
+            msg = cls.decode(sample.payload.to_bytes())
+        except wire.ProtocolError as err:
+            print(f"robot {self.robot}: ignored a bad {kind} message: {err}", file=sys.stderr)
+            return
+        if isinstance(msg, wire.Welcome):
+            if self.params is None:
+                self._welcome(msg)
+        elif isinstance(msg, wire.Obs) and self.params is not None:
+            self._receive_obs(msg)
+        elif isinstance(msg, wire.Kill):
+            os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
+        elif isinstance(msg, wire.Control) and msg.command == "stop":
+            self.stopped = True
+
+    def _receive_obs(self, obs: wire.Obs) -> None:
+        if self.faults.lose_obs(obs.tick):
+            self._report(obs.tick, {"message": "obs"})
+            return
+        delay = self.faults.delay_ms(obs.tick, outbound=False)
+        if delay > 0:
+            self._hold(delay, "obs", (obs, delay))
+        else:
+            self._act(obs, 0.0)
+
+    def _act(self, obs: wire.Obs, obs_delay_ms: float) -> None:
+        """Apply the feedback carried by the observation, then decide (MODEL.md steps 3, 5)."""
+        if obs.tick <= self.last_tick:
+            return  # older than what this robot already answered (reordered by delays)
+        self.last_tick = obs.tick
+        if obs.feedback_tick > self.last_feedback_tick:
+            self.last_feedback_tick = obs.feedback_tick
+            self.state = core.learn(
+                self.params,
+                self.state,
+                np.array([obs.feedback_task]),
+                np.array([obs.feedback_reward]),
+            )
+        stimulus = np.asarray(obs.loads, dtype=np.float64)[None, :]
+        task = int(core.choose_task(self.params, self.state, stimulus, self.keys, obs.tick)[0])
+        state = self.state[0].tolist()
+        if self.faults.lose_choice(obs.tick):
+            self._report(
+                obs.tick,
+                {"message": "choice", "task": task, "state": state, "obs_delay_ms": obs_delay_ms},
+            )
+            return
+        delay = self.faults.delay_ms(obs.tick, outbound=True)
+        choice = wire.Choice(obs.tick, self.robot, task, state, obs_delay_ms, delay)
+        if delay > 0:
+            self._hold(delay, "choice", choice)
+        else:
+            self.pub_choice.put(choice.encode())
+
+    def _report(self, tick: int, detail: dict) -> None:
+        self.pub_report.put(wire.Report(tick, self.robot, "loss", detail).encode())
+
+    def _hold(self, delay_ms: float, kind: str, item) -> None:
+        self._seq += 1
+        heapq.heappush(self.pending, (time.monotonic() + delay_ms / 1000.0, self._seq, kind, item))
+
+    def _release_due(self) -> None:
+        now = time.monotonic()
+        while self.pending and self.pending[0][0] <= now:
+            _, _, kind, item = heapq.heappop(self.pending)
+            if kind == "obs":
+                self._act(*item)
+            else:
+                self.pub_choice.put(item.encode())
+
+    def close(self) -> None:
+        for entity in (
+            self.token,
+            self.env_watch,
+            self.inbox,
+            self.pub_hello,
+            self.pub_choice,
+            self.pub_report,
+        ):
+            with contextlib.suppress(Exception):  # closing anyway
+                entity.undeclare()
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("swarm")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def run_robot(connect: str, run_id: str, robot: int) -> int:
+    """The whole life of one robot process; returns its exit code."""
+
+    def on_signal(signum, _frame):
+        raise Stop(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    session = None
+    node = None
+    try:
+        session = bus.open_session(bus.make_config("client", connect=[connect]), timeout_s=15.0)
+        node = RobotNode(session, run_id, robot)
+        node.run()
+        return 0
+    except Stop:
+        return 0
+    except bus.BusError as err:
+        print(f"robot {robot}: {err}", file=sys.stderr)
+        return 3
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.close()
+        if session is not None:
+            session.close()
