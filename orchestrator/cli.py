@@ -31,13 +31,9 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator import cmd_sim
+    from orchestrator import cmd_sim, cmd_up
 
     app.command("sim")(cmd_sim.sim)
-    try:
-        from orchestrator import cmd_up
-    except ImportError:  # the emulator arrives in its own module
-        return
     app.command("up")(cmd_up.up)
     app.command("robot")(cmd_up.robot)
 

@@ -1,0 +1,97 @@
+"""`swarm sim --out`: a simulated run written with the emulator's log contract.
+
+The same topics and fields as ``swarm up`` writes (``/world``, and per robot
+``/robot/<id>/obs``, ``/state``, ``/choice``), so one analysis reads both. Log
+times are synthetic: the wall-clock start plus one millisecond per tick.
+``/robot/<id>/state`` at tick t is the state the robot decided with at t.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+
+from environment import records
+from environment.recorder import Recorder
+from orchestrator.config import RunConfig
+from orchestrator.emulate import _versions
+from orchestrator.sim import SimResult, TickRecord, simulate
+from robot import policy as core
+
+TICK_NS = 1_000_000
+
+
+def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
+    """Simulate one run (``cfg.runs == 1``) and log every tick of it to ``path``."""
+    start_ns = time.time_ns()
+    metadata = {
+        "run": {
+            "config": cfg.to_dict(),
+            "seed": cfg.seed,
+            "source": "simulator",
+            "versions": _versions(),
+            "host": socket.gethostname(),
+            "started_ns": start_ns,
+        }
+    }
+    keys = core.RobotKeys.make(cfg.seed, np.arange(cfg.robots), cfg.world.n_tasks)
+    before = {"state": core.initial_state(cfg.policy, keys), "feedback": None}
+    la = cfg.algorithm == "automata"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with Recorder(path, metadata=metadata) as log:
+
+        def on_tick(rec: TickRecord) -> None:
+            t_ns = start_ns + rec.tick * TICK_NS
+            fb = before["feedback"]
+            for i in range(cfg.robots):
+                if rec.stimulus is not None:
+                    extra = {"feedback_tick": rec.tick - 1 if fb is not None else -1}
+                    if fb is not None:
+                        extra["reward" if la else "performed"] = int(fb[i])
+                    log.write(
+                        records.robot_topic(i, "obs"),
+                        records.obs(rec.tick, rec.stimulus[i], **extra),
+                        log_time_ns=t_ns,
+                    )
+                if cfg.algorithm != "oracle":
+                    log.write(
+                        records.robot_topic(i, "state"),
+                        records.state(rec.tick, cfg.algorithm, before["state"][i]),
+                        log_time_ns=t_ns,
+                    )
+                log.write(
+                    records.robot_topic(i, "choice"),
+                    records.choice(rec.tick, rec.choice[i]),
+                    log_time_ns=t_ns,
+                )
+            log.write(
+                records.WORLD,
+                records.world(
+                    rec.tick,
+                    rec.loads,
+                    rec.arrivals,
+                    rec.done,
+                    rec.robots_on,
+                    cfg.robots,
+                    wasted=rec.wasted,
+                    idle=int((rec.choice < 0).sum()),
+                ),
+                log_time_ns=t_ns,
+            )
+            before["state"], before["feedback"] = rec.state, rec.feedback
+
+        result = simulate(cfg, on_tick=on_tick)
+        log.write(
+            "/summary",
+            {
+                "source": "simulator",
+                "cleared": bool(result.cleared[0]),
+                "makespan": int(result.makespan[0]) if result.cleared[0] else None,
+                "ticks": int(result.makespan[0]),
+            },
+            log_time_ns=start_ns + int(result.makespan[0]) * TICK_NS,
+        )
+    return result
