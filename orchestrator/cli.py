@@ -49,10 +49,10 @@ def main(argv: list[str] | None = None) -> None:
         where = f" (see '{err.ctx.command_path} --help')" if err.ctx is not None else ""
         print(f"swarm: error: {err.format_message()}{where}", file=sys.stderr)
         sys.exit(2)
-    except click_errors.Abort:
+    except (typer.Abort, KeyboardInterrupt):
         print("swarm: aborted", file=sys.stderr)
         sys.exit(130)
-    except click_errors.Exit as err:
+    except typer.Exit as err:
         sys.exit(err.exit_code)
     except click_errors.ClickException as err:
         print(f"swarm: error: {err.format_message()}", file=sys.stderr)

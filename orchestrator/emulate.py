@@ -62,7 +62,7 @@ def run_emulation(
         "source": "emulator",
         "started_ns": started_ns,
     }
-    spec = {"config": config, "emulation": emu.to_dict(), "metadata": {"run": metadata}}
+    spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata}
     with tempfile.NamedTemporaryFile("w", suffix=".json", prefix="swarm-spec-", delete=False) as f:
         json.dump(spec, f)
     env = EnvironmentProcess(listen, run_id, f.name, str(log_path))
@@ -72,6 +72,8 @@ def run_emulation(
     try:
         fleet.start(range(spawn))
         watcher = _watch(env, connect, run_id, cfg, live)
+    except bus.BusError:
+        pass  # the environment died before its hub was up: its own error says why
     except KeyboardInterrupt:
         interrupted = True
         send_signal(env.proc.pid, signal.SIGINT)
@@ -95,7 +97,7 @@ def run_emulation(
 def _watch(env: EnvironmentProcess, connect: str, run_id: str, cfg: RunConfig, live: bool):
     from orchestrator.live import Watcher, render
 
-    watcher = Watcher(connect, run_id)
+    watcher = Watcher(connect, run_id, hub_alive=lambda: env.poll() is None)
     if not live:
         while env.poll() is None:
             time.sleep(0.1)

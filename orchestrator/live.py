@@ -30,7 +30,7 @@ class Watcher:
         ]
         self._rate: list[tuple[float, int]] = []
 
-    def _keeper(self, topic: str):
+    def _keeper(self, topic: str):  # a Zenoh callback: store the bytes, nothing more
         def keep(sample) -> None:
             self.latest[topic] = sample.payload.to_bytes()
 
@@ -51,6 +51,17 @@ class Watcher:
         for sub in self._subs:
             sub.undeclare()
         self.session.close()
+
+
+def _connect(connect: str, hub_alive, timeout_s: float):
+    """A client session to the hub, retried while the hub's process is alive."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return bus.open_session(bus.make_config("client", connect=[connect]), timeout_s=0.5)
+        except bus.BusError:
+            if not hub_alive() or time.monotonic() > deadline:
+                raise
 
 
 def render(

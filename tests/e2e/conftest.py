@@ -1,0 +1,117 @@
+"""Helpers for end-to-end tests: the real `swarm` command in a subprocess, cleaned up always."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+SWARM = [sys.executable, "-m", "orchestrator.cli"]
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (read from /proc; no psutil needed)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(entry))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _read(f) -> str:
+    f.flush()
+    f.seek(0)
+    return f.read()
+
+
+class Swarm:
+    """Runs `swarm ...` in its own process group; kills whatever is left at teardown."""
+
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.procs: list[subprocess.Popen] = []
+        self.seen: set[int] = set()
+
+    def start(self, *args: str) -> subprocess.Popen:
+        n = len(self.procs)
+        out = open(self.tmp_path / f"swarm-{n}.out", "w+")  # files, not pipes: nothing blocks
+        err = open(self.tmp_path / f"swarm-{n}.err", "w+")
+        proc = subprocess.Popen([*SWARM, *args], stdout=out, stderr=err, text=True,
+                                start_new_session=True, cwd=self.tmp_path)
+        proc.files = (out, err)
+        self.procs.append(proc)
+        return proc
+
+    def wait(self, proc: subprocess.Popen, timeout: float = 120) -> subprocess.CompletedProcess:
+        """Wait for ``proc``, noting every process below it on the way (to check none is left)."""
+        deadline = time.monotonic() + timeout
+        while proc.poll() is None:
+            self.seen |= _descendants(proc.pid)
+            if time.monotonic() > deadline:
+                self.kill_all()
+                pytest.fail(f"{' '.join(proc.args)} timed out after {timeout} s\n{_read(proc.files[1])[-3000:]}")
+            time.sleep(0.05)
+        return subprocess.CompletedProcess(proc.args, proc.returncode, _read(proc.files[0]), _read(proc.files[1]))
+
+    def run(self, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+        return self.wait(self.start(*args), timeout)
+
+    def up_json(self, *args: str, timeout: float = 120) -> dict:
+        done = self.run("up", "--json", "--log-dir", str(self.tmp_path / "logs"), *args, timeout=timeout)
+        assert done.returncode == 0, done.stderr[-3000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    def kill_all(self) -> None:
+        for proc in self.procs:
+            self.seen |= _descendants(proc.pid)
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                proc.wait(10)
+        for pid in self.seen:
+            if _alive(pid):
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+
+    def leftovers(self) -> list[int]:
+        pids = set(self.seen)
+        for proc in self.procs:
+            pids |= _descendants(proc.pid)
+        return sorted(p for p in pids if _alive(p))
+
+
+@pytest.fixture
+def swarm(tmp_path):
+    s = Swarm(tmp_path)
+    yield s
+    s.kill_all()
