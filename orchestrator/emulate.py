@@ -6,6 +6,7 @@ other client, and stops everything (the environment decides nothing for it).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
@@ -78,6 +79,9 @@ def run_emulation(
         interrupted = True
         send_signal(env.proc.pid, signal.SIGINT)
     finally:
+        signal.signal(
+            signal.SIGINT, signal.SIG_IGN
+        )  # a second Ctrl-C must not cut the cleanup short
         if watcher is not None:
             watcher.close()
         code = env.finish(timeout_s=30.0)
@@ -117,8 +121,13 @@ def _watch(env: EnvironmentProcess, connect: str, run_id: str, cfg: RunConfig, l
 
 
 def _optimum(cfg: RunConfig, summary: dict) -> dict:
+    """The oracle's makespan on the same arrivals (it is optimal, so it clears by our makespan)."""
     from orchestrator.sim import simulate
 
-    best = float(simulate(cfg.with_(algorithm="oracle", runs=1)).makespan[0])
     makespan = summary.get("makespan")
-    return {"optimum": best, "ratio": makespan / best if makespan and best else None}
+    if not makespan:
+        return {"optimum": None, "ratio": None}  # a run that did not clear has no ratio
+    world = dataclasses.replace(cfg.world, max_ticks=makespan)
+    oracle = simulate(cfg.with_(algorithm="oracle", runs=1, world=world))
+    best = float(oracle.makespan[0]) if oracle.cleared[0] else None
+    return {"optimum": best, "ratio": makespan / best if best else None}

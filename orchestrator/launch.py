@@ -30,6 +30,16 @@ def _robot_context():
     return _CONTEXT
 
 
+def _stop_forkserver() -> None:
+    """End the forkserver now rather than when this process exits (it would outlive a caller
+    that goes on, e.g. a test). ``_stop`` is the standard library's own shutdown hook."""
+    from multiprocessing import forkserver
+
+    stop = getattr(forkserver._forkserver, "_stop", None)
+    if stop is not None:
+        stop()
+
+
 def _robot_main(connect: str, run_id: str, robot: int) -> None:
     from robot.node import run_robot
 
@@ -74,6 +84,7 @@ class RobotFleet:
                 if proc.is_alive():
                     proc.kill()
             self.wait(5.0)
+        _stop_forkserver()
         return {robot: p.exitcode for robot, p in self.processes.items()}
 
 

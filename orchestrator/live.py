@@ -19,10 +19,8 @@ from environment import protocol as wire
 
 
 class Watcher:
-    def __init__(self, connect: str, run_id: str) -> None:
-        self.session = bus.open_session(
-            bus.make_config("client", connect=[connect]), timeout_s=15.0
-        )
+    def __init__(self, connect: str, run_id: str, hub_alive=lambda: True, timeout_s: float = 30.0):
+        self.session = _connect(connect, hub_alive, timeout_s)
         self.latest: dict[str, bytes] = {}
         self._subs = [
             self.session.declare_subscriber(wire.topic_key(run_id, topic), self._keeper(topic))
