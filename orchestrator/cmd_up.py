@@ -234,9 +234,12 @@ def robot(
 
     try:
         _check_endpoint(connect, "connect")
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="'--connect'") from None
+    try:
         robot_ids = parse_ids(ids)
     except ValueError as err:
-        raise typer.BadParameter(str(err)) from None
+        raise typer.BadParameter(str(err), param_hint="'--ids'") from None
     fleet = RobotFleet(connect, run_id)
     fleet.start(robot_ids)
     print(

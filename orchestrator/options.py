@@ -14,6 +14,7 @@ from typing import Annotated
 
 import typer
 
+from environment.emulation import Emulation
 from environment.errors import ConfigError
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
@@ -132,9 +133,8 @@ def parse_work_rates(text: str | None) -> tuple[tuple[int, ...], ...] | None:
 
 def option_name(message: str) -> str:
     """Rewrite a domain error's field names ('max_ticks') as the CLI's (--max-ticks)."""
-    names = {
-        f.name for cls in (RunConfig, WorldParams, PolicyParams) for f in dataclasses.fields(cls)
-    }
+    classes = (RunConfig, WorldParams, PolicyParams, Emulation)
+    names = {f.name for cls in classes for f in dataclasses.fields(cls)} | {"crash"}
     for name in names:
         message = message.replace(f"'{name}'", "--" + name.replace("_", "-"))
     return message.replace("'n_tasks'", "the number of tasks (--loads)")
