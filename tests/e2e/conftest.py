@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -60,10 +61,17 @@ class Swarm:
 
     def start(self, *args: str) -> subprocess.Popen:
         n = len(self.procs)
-        out = open(self.tmp_path / f"swarm-{n}.out", "w+")  # files, not pipes: nothing blocks
-        err = open(self.tmp_path / f"swarm-{n}.err", "w+")
-        proc = subprocess.Popen([*SWARM, *args], stdout=out, stderr=err, text=True,
-                                start_new_session=True, cwd=self.tmp_path)
+        # files, not pipes: nothing blocks; closed in kill_all at teardown
+        out = open(self.tmp_path / f"swarm-{n}.out", "w+")  # noqa: SIM115
+        err = open(self.tmp_path / f"swarm-{n}.err", "w+")  # noqa: SIM115
+        proc = subprocess.Popen(
+            [*SWARM, *args],
+            stdout=out,
+            stderr=err,
+            text=True,
+            start_new_session=True,
+            cwd=self.tmp_path,
+        )
         proc.files = (out, err)
         self.procs.append(proc)
         return proc
@@ -75,15 +83,21 @@ class Swarm:
             self.seen |= _descendants(proc.pid)
             if time.monotonic() > deadline:
                 self.kill_all()
-                pytest.fail(f"{' '.join(proc.args)} timed out after {timeout} s\n{_read(proc.files[1])[-3000:]}")
+                pytest.fail(
+                    f"{' '.join(proc.args)} timed out after {timeout} s\n{_read(proc.files[1])[-3000:]}"
+                )
             time.sleep(0.05)
-        return subprocess.CompletedProcess(proc.args, proc.returncode, _read(proc.files[0]), _read(proc.files[1]))
+        return subprocess.CompletedProcess(
+            proc.args, proc.returncode, _read(proc.files[0]), _read(proc.files[1])
+        )
 
     def run(self, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
         return self.wait(self.start(*args), timeout)
 
     def up_json(self, *args: str, timeout: float = 120) -> dict:
-        done = self.run("up", "--json", "--log-dir", str(self.tmp_path / "logs"), *args, timeout=timeout)
+        done = self.run(
+            "up", "--json", "--log-dir", str(self.tmp_path / "logs"), *args, timeout=timeout
+        )
         assert done.returncode == 0, done.stderr[-3000:]
         return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -91,17 +105,17 @@ class Swarm:
         for proc in self.procs:
             self.seen |= _descendants(proc.pid)
             if proc.poll() is None:
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     os.killpg(proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
                 proc.wait(10)
         for pid in self.seen:
             if _alive(pid):
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
+
+        for proc in self.procs:
+            for f in proc.files:
+                f.close()
 
     def leftovers(self) -> list[int]:
         pids = set(self.seen)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import os
 import signal
 import time
 
@@ -10,8 +11,8 @@ import numpy as np
 import pytest
 
 from environment.world import WorldParams
-from orchestrator.conformance import trace_differences
 from orchestrator.config import RunConfig
+from orchestrator.conformance import trace_differences
 from orchestrator.logread import iter_messages, read_metadata
 from robot.policy import PolicyParams
 
@@ -32,7 +33,9 @@ def check_world(log, loads0, robots):
     for w in log["/world"]:
         loads = np.asarray(w["loads"])
         assert np.all(loads >= 0)
-        np.testing.assert_array_equal(loads, previous + np.asarray(w["arrivals"]) - np.asarray(w["work"]))
+        np.testing.assert_array_equal(
+            loads, previous + np.asarray(w["arrivals"]) - np.asarray(w["work"])
+        )
         assert sum(w["robots_on"]) <= w["alive"] <= robots
         previous = loads
 
@@ -49,18 +52,46 @@ def decisions(log):
 
 def config(algorithm, selection, robots, seed, **world):
     w = WorldParams(**world)
-    return RunConfig(world=w, policy=PolicyParams(algorithm=algorithm, selection=selection, n_tasks=w.n_tasks),
-                     algorithm=algorithm, robots=robots, seed=seed)
+    return RunConfig(
+        world=w,
+        policy=PolicyParams(algorithm=algorithm, selection=selection, n_tasks=w.n_tasks),
+        algorithm=algorithm,
+        robots=robots,
+        seed=seed,
+    )
 
 
 @pytest.mark.parametrize(
     "algorithm,selection,noise,arrivals",
-    [("threshold", "max", 0.005, None), ("automata", "random", 0.05, "3"), ("threshold", "random", 0.2, None),
-     ("automata", "max", 0.0, None)],
+    [
+        ("threshold", "max", 0.005, None),
+        ("automata", "random", 0.05, "3"),
+        ("threshold", "random", 0.2, None),
+        ("automata", "max", 0.0, None),
+    ],
 )
-def test_lockstep_without_faults_equals_the_simulator(swarm, tmp_path, algorithm, selection, noise, arrivals):
-    args = ["--robots", "6", "--algorithm", algorithm, "--selection", selection, "--noise", str(noise),
-            "--loads", "30,20,10,40", "--seed", "11", "--lockstep", "--max-ticks", "400", "--run-id", "eq"]
+def test_lockstep_without_faults_equals_the_simulator(
+    swarm, tmp_path, algorithm, selection, noise, arrivals
+):
+    args = [
+        "--robots",
+        "6",
+        "--algorithm",
+        algorithm,
+        "--selection",
+        selection,
+        "--noise",
+        str(noise),
+        "--loads",
+        "30,20,10,40",
+        "--seed",
+        "11",
+        "--lockstep",
+        "--max-ticks",
+        "400",
+        "--run-id",
+        "eq",
+    ]
     world = dict(loads=(30, 20, 10, 40), noise=noise, max_ticks=400)
     if arrivals:
         args += ["--arrivals", arrivals]
@@ -73,8 +104,24 @@ def test_lockstep_without_faults_equals_the_simulator(swarm, tmp_path, algorithm
 
 
 def test_async_with_loss_delay_and_crash_logs_every_fault(swarm, tmp_path):
-    summary = swarm.up_json("--robots", "8", "--loss", "0.1", "--delay-ms", "2,2", "--crash", "2@5",
-                            "--tick-ms", "15", "--seed", "3", "--run-id", "faults", "--max-ticks", "3000")
+    summary = swarm.up_json(
+        "--robots",
+        "8",
+        "--loss",
+        "0.1",
+        "--delay-ms",
+        "2,2",
+        "--crash",
+        "2@5",
+        "--tick-ms",
+        "15",
+        "--seed",
+        "3",
+        "--run-id",
+        "faults",
+        "--max-ticks",
+        "3000",
+    )
     log = read_log(tmp_path / "logs" / "faults.mcap")
     check_world(log, (100, 200, 300, 400), 8)
     faults = collections.Counter(f["kind"] for f in log["/fault"])
@@ -86,8 +133,11 @@ def test_async_with_loss_delay_and_crash_logs_every_fault(swarm, tmp_path):
     assert all(w["alive"] == 6 for w in log["/world"][6:])
     # every observation a robot received was answered: logged as a choice or reported lost
     made = decisions(log)
-    lost_choices = {(f["robot"], f["detail"]["decided_tick"]) for f in log["/fault"]
-                    if f["kind"] == "loss" and f["detail"]["message"] == "choice"}
+    lost_choices = {
+        (f["robot"], f["detail"]["decided_tick"])
+        for f in log["/fault"]
+        if f["kind"] == "loss" and f["detail"]["message"] == "choice"
+    }
     assert lost_choices <= made
     for robot in set(range(8)) - crashed:
         ticks = {t for r, t in made if r == robot}
@@ -98,8 +148,21 @@ def test_async_with_loss_delay_and_crash_logs_every_fault(swarm, tmp_path):
 
 
 def test_lockstep_with_loss_still_clears(swarm, tmp_path):
-    summary = swarm.up_json("--robots", "5", "--lockstep", "--timeout-ms", "50", "--loss", "0.05",
-                            "--loads", "20,20,20,20", "--run-id", "lossy", "--seed", "5")
+    summary = swarm.up_json(
+        "--robots",
+        "5",
+        "--lockstep",
+        "--timeout-ms",
+        "50",
+        "--loss",
+        "0.05",
+        "--loads",
+        "20,20,20,20",
+        "--run-id",
+        "lossy",
+        "--seed",
+        "5",
+    )
     assert summary["cleared"] and summary["lost_obs"] + summary["lost_choices"] > 0
     log = read_log(tmp_path / "logs" / "lossy.mcap")
     check_world(log, (20, 20, 20, 20), 5)
@@ -107,18 +170,34 @@ def test_lockstep_with_loss_still_clears(swarm, tmp_path):
 
 
 def test_ctrl_c_stops_cleanly_and_leaves_a_readable_log(swarm, tmp_path):
-    proc = swarm.start("up", "--robots", "4", "--quiet", "--json", "--tick-ms", "50", "--max-ticks", "100000",
-                       "--arrivals", "5", "--arrival-decay", "0", "--log-dir", str(tmp_path / "logs"),
-                       "--run-id", "stopped")
+    proc = swarm.start(
+        "up",
+        "--robots",
+        "4",
+        "--quiet",
+        "--json",
+        "--tick-ms",
+        "50",
+        "--max-ticks",
+        "100000",
+        "--arrivals",
+        "5",
+        "--arrival-decay",
+        "0",
+        "--log-dir",
+        str(tmp_path / "logs"),
+        "--run-id",
+        "stopped",
+    )
     deadline = time.monotonic() + 60
     path = tmp_path / "logs" / "stopped.mcap"
     while time.monotonic() < deadline:
-        swarm.seen |= __import__("tests.e2e.conftest", fromlist=["_descendants"])._descendants(proc.pid)
+        swarm.seen |= __import__("tests.e2e.conftest", fromlist=["_descendants"])._descendants(
+            proc.pid
+        )
         if path.exists() and sum(1 for m in iter_messages(path, topics=["/world"])) >= 10:
             break
         time.sleep(0.2)
-    import os
-
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
     done = swarm.wait(proc, timeout=60)
     assert done.returncode == 130, done.stderr[-2000:]
