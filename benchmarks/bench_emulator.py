@@ -1,0 +1,311 @@
+"""Lockstep tick rate of a Zenoh hub with N robot processes: the floor, later the emulator.
+
+The floor is a bare router-mode hub on tcp/127.0.0.1:<free port> and N do-nothing
+robot processes (clients). Each tick the hub publishes one small msgpack
+observation to every robot (`bench/<run>/robot/<id>/obs`) and waits for all N
+replies (`bench/<run>/robot/<id>/choice`) before the next tick. Whatever the real
+emulator adds on top of this is the cost of its own work.
+
+    python benchmarks/bench_emulator.py --robots 10,30,100 --ticks 300
+
+`measure_floor(robots, ticks) -> dict` holds one measurement; a
+`measure_emulator(robots, ticks)` returning the same keys can be added to
+MEASURES. The same file is the robot (`--floor-robot`), so a robot imports
+only the standard library, zenoh, msgpack and environment.bus.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import msgpack
+import zenoh
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from environment import bus  # noqa: E402  (needs the repository root on sys.path)
+
+WARMUP_TICKS = 50
+REPLY_TIMEOUT_S = 10.0
+READY_TIMEOUT_S = 120.0
+STOP_GRACE_S = 5.0
+TASKS = 3
+ROBOT_WAITS = ("timed", "blocking")
+
+
+class BenchError(Exception):
+    """The benchmark could not run (robots not ready, replies missing)."""
+
+
+def measure_floor(
+    robots: int, ticks: int, *, warmup: int = WARMUP_TICKS, robot_wait: str = "timed"
+) -> dict:
+    """Lockstep ticks/s of a bare hub and `robots` do-nothing robot processes.
+
+    `robot_wait` is how a robot waits for its obs: "timed" (`bus.drain` with a
+    timeout, as a robot that also watches for shutdown does) or "blocking"
+    (`bus.drain(..., None)`, one thread hand-over less per tick).
+    """
+    if robots < 1 or ticks < 1 or warmup < 0:
+        raise ValueError(f"need robots >= 1, ticks >= 1, warmup >= 0: {robots}, {ticks}, {warmup}")
+    if robot_wait not in ROBOT_WAITS:
+        raise ValueError(f"'robot_wait' must be one of {'|'.join(ROBOT_WAITS)}: {robot_wait!r}")
+    run = uuid.uuid4().hex[:8]
+    hub_endpoint = bus.endpoint("127.0.0.1", bus.free_tcp_port())
+    session = bus.open_session(bus.make_config("router", listen=[hub_endpoint]))
+    children: list[subprocess.Popen] = []
+    ready: set[int] = set()
+    asked = False
+    try:
+        alive = bus.declare_liveliness_subscriber(session, f"bench/{run}/robot/*/alive")
+        choices = bus.declare_fifo_subscriber(session, f"bench/{run}/robot/*/choice")
+        observations = [
+            bus.declare_reliable_publisher(session, f"bench/{run}/robot/{robot}/obs")
+            for robot in range(robots)
+        ]
+        started = time.perf_counter()
+        for robot in range(robots):
+            with _sigint_deferred():  # a Ctrl-C inside Popen would lose track of the child
+                children.append(_spawn_floor_robot(hub_endpoint, run, robot, robot_wait))
+        _wait_ready(alive, observations, children, ready)
+        startup_s = time.perf_counter() - started
+        for tick in range(warmup):
+            _floor_tick(observations, choices, tick)
+        tick_s = []
+        cpu_before = time.process_time()
+        for tick in range(warmup, warmup + ticks):
+            tick_started = time.perf_counter()
+            _floor_tick(observations, choices, tick)
+            tick_s.append(time.perf_counter() - tick_started)
+        hub_cpu_s = time.process_time() - cpu_before
+        for publisher in observations:
+            publisher.put(msgpack.packb({"stop": True}))
+        asked = True
+        return _summary(f"floor/{robot_wait}", robots, tick_s, startup_s, hub_cpu_s)
+    finally:
+        _stop_children(children, ready, asked=asked)
+        session.close()
+
+
+MEASURES = {"floor": measure_floor}
+
+
+def _floor_tick(observations: list, choices: bus.FifoSubscriber, tick: int) -> None:
+    for robot, publisher in enumerate(observations):
+        publisher.put(msgpack.packb({"tick": tick, "robot": robot, "stimulus": [0.5, 0.3, 0.2]}))
+    replied: set[int] = set()
+    while len(replied) < len(observations):
+        samples = bus.drain(choices, REPLY_TIMEOUT_S)
+        if not samples:
+            missing = sorted(set(range(len(observations))) - replied)
+            raise BenchError(f"tick {tick}: no reply within {REPLY_TIMEOUT_S} s from {missing}")
+        for sample in samples:
+            choice = msgpack.unpackb(sample.payload.to_bytes())
+            if choice["tick"] != tick:
+                raise BenchError(f"tick {tick}: robot {choice['robot']} replied for {choice}")
+            replied.add(choice["robot"])
+
+
+def _spawn_floor_robot(hub_endpoint: str, run: str, robot: int, wait: str) -> subprocess.Popen:
+    command = [sys.executable, os.path.abspath(__file__), "--floor-robot", "--wait", wait]
+    command += ["--connect", hub_endpoint, "--run", run, "--id", str(robot)]
+    command += ["--hub-pid", str(os.getpid())]
+    # Own session: a Ctrl-C reaches the hub only, which then stops the robots in order.
+    return subprocess.Popen(command, start_new_session=True)
+
+
+def _wait_ready(
+    alive: bus.FifoSubscriber, observations: list, children: list, ready: set[int]
+) -> None:
+    """Every robot's liveliness token is seen (ids into `ready`), every obs publisher routed."""
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while len(ready) < len(children):
+        if time.monotonic() > deadline:
+            raise BenchError(
+                f"only {len(ready)}/{len(children)} robots ready after {READY_TIMEOUT_S} s"
+            )
+        dead = [child.args for child in children if child.poll() is not None]
+        if dead:
+            raise BenchError(f"{len(dead)} robot(s) exited during startup, e.g. {dead[0]}")
+        for sample in bus.drain(alive, 0.05):
+            if sample.kind == zenoh.SampleKind.PUT:
+                ready.add(int(str(sample.key_expr).split("/")[-2]))
+    while not all(publisher.matching_status for publisher in observations):
+        if time.monotonic() > deadline:
+            raise BenchError("robots are alive but their obs subscriptions are not routed yet")
+        time.sleep(0.005)
+
+
+def _stop_children(children: list[subprocess.Popen], ready: set[int], *, asked: bool) -> None:
+    """Wait (if asked to stop), SIGINT, wait up to STOP_GRACE_S, SIGKILL; Ctrl-C can't cut it short.
+
+    A robot not yet ready gets SIGTERM instead of SIGINT: it has no session worth
+    closing, and a KeyboardInterrupt during its imports only prints a traceback.
+    """
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        if asked:
+            _wait_all(children, STOP_GRACE_S)
+        for robot, child in enumerate(children):
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT if robot in ready else signal.SIGTERM)
+        _wait_all(children, STOP_GRACE_S)
+        for child in children:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold a Ctrl-C back until the block is done, then raise it."""
+    pending: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if pending:
+        raise KeyboardInterrupt
+
+
+def _wait_all(children: list[subprocess.Popen], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    for child in children:
+        try:
+            child.wait(timeout=max(deadline - time.monotonic(), 0.0))
+        except subprocess.TimeoutExpired:
+            return
+
+
+def _summary(
+    measure: str, robots: int, tick_s: list[float], startup_s: float, cpu_s: float
+) -> dict:
+    ordered = sorted(tick_s)
+    total_s = sum(tick_s)
+    return {
+        "measure": measure,
+        "robots": robots,
+        "ticks": len(tick_s),
+        "ticks_per_s": len(tick_s) / total_s,
+        "tick_p50_ms": 1e3 * ordered[len(ordered) // 2],
+        "tick_p99_ms": 1e3 * ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
+        "startup_s": startup_s,
+        "hub_cpu_s": cpu_s,
+    }
+
+
+def run_floor_robot(
+    hub_endpoint: str, run: str, robot: int, wait: str = "timed", hub_pid: int | None = None
+) -> None:
+    """A do-nothing robot: on each obs, reply with the tick and a task. Exits on stop or Ctrl-C."""
+    _die_with_parent()
+    parent = os.getppid()
+    if hub_pid is not None and parent != hub_pid:
+        return  # the hub died before we could ask to die with it
+    # Started from a background shell job, SIGINT would be inherited as ignored; the hub
+    # stops robots with SIGINT, so make it raise KeyboardInterrupt here whatever happened.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    timeout_s = 1.0 if wait == "timed" else None
+    session = bus.open_session(bus.make_config("client", connect=[hub_endpoint]))
+    try:
+        observations = bus.declare_fifo_subscriber(session, f"bench/{run}/robot/{robot}/obs")
+        choices = bus.declare_reliable_publisher(session, f"bench/{run}/robot/{robot}/choice")
+        # Kept referenced: a dropped token is undeclared at once.
+        _token = session.liveliness().declare_token(f"bench/{run}/robot/{robot}/alive")
+        while os.getppid() == parent:  # an orphan stops itself
+            for sample in bus.drain(observations, timeout_s):
+                obs = msgpack.unpackb(sample.payload.to_bytes())
+                if obs.get("stop"):
+                    return
+                task = obs["tick"] % TASKS
+                choices.put(msgpack.packb({"tick": obs["tick"], "robot": robot, "task": task}))
+    finally:
+        session.close()
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGTERM this robot when the hub dies, even if it is blocked in a wait."""
+    if sys.platform == "linux":
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _print_table(results: list[dict]) -> None:
+    header = f"{'measure':<16}{'robots':>7}{'ticks/s':>10}{'p50 ms':>9}{'p99 ms':>9}"
+    print(header + f"{'startup s':>11}{'hub cpu s':>11}")
+    for row in results:
+        print(
+            f"{row['measure']:<16}{row['robots']:>7}{row['ticks_per_s']:>10.1f}"
+            f"{row['tick_p50_ms']:>9.2f}{row['tick_p99_ms']:>9.2f}"
+            f"{row['startup_s']:>11.2f}{row['hub_cpu_s']:>11.2f}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", default="10,30,100", help="comma-separated robot counts")
+    parser.add_argument("--ticks", type=int, default=300, help="timed ticks per robot count")
+    parser.add_argument("--warmup", type=int, default=WARMUP_TICKS, help="untimed ticks first")
+    parser.add_argument("--measure", default="floor", help=f"one of {', '.join(MEASURES)}")
+    parser.add_argument(
+        "--robot-wait", default="timed", help="floor robots wait for obs: timed|blocking|both"
+    )
+    parser.add_argument("--floor-robot", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--connect", help=argparse.SUPPRESS)
+    parser.add_argument("--run", help=argparse.SUPPRESS)
+    parser.add_argument("--id", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--wait", default="timed", help=argparse.SUPPRESS)
+    parser.add_argument("--hub-pid", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.floor_robot:
+        try:
+            run_floor_robot(args.connect, args.run, args.id, args.wait, args.hub_pid)
+        except KeyboardInterrupt:
+            return 130
+        return 0
+    if args.measure not in MEASURES:
+        parser.error(f"--measure must be one of {', '.join(MEASURES)}: {args.measure!r}")
+    waits = ROBOT_WAITS if args.robot_wait == "both" else (args.robot_wait,)
+    if any(wait not in ROBOT_WAITS for wait in waits):
+        parser.error(f"--robot-wait must be timed|blocking|both: {args.robot_wait!r}")
+    try:
+        counts = [int(item) for item in args.robots.split(",") if item.strip()]
+    except ValueError:
+        parser.error(f"--robots must be comma-separated integers: {args.robots!r}")
+    if not counts or min(counts) < 1 or args.ticks < 1 or args.warmup < 0:
+        parser.error("need --robots >= 1 each, --ticks >= 1, --warmup >= 0")
+    results = []
+    try:
+        for robots in counts:
+            if args.measure == "floor":
+                for wait in waits:
+                    results.append(
+                        measure_floor(robots, args.ticks, warmup=args.warmup, robot_wait=wait)
+                    )
+            else:
+                results.append(MEASURES[args.measure](robots, args.ticks, warmup=args.warmup))
+            print(f"# {robots} robots done", file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        print("interrupted; robots stopped", file=sys.stderr)
+        return 130
+    except (BenchError, bus.BusError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    finally:
+        if results:
+            _print_table(results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
