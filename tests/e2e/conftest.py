@@ -59,13 +59,14 @@ class Swarm:
         self.procs: list[subprocess.Popen] = []
         self.seen: set[int] = set()
 
-    def start(self, *args: str) -> subprocess.Popen:
+    def start(self, *args: str, netns: str | None = None) -> subprocess.Popen:
         n = len(self.procs)
         # files, not pipes: nothing blocks; closed in kill_all at teardown
         out = open(self.tmp_path / f"swarm-{n}.out", "w+")  # noqa: SIM115
         err = open(self.tmp_path / f"swarm-{n}.err", "w+")  # noqa: SIM115
+        prefix = ["ip", "netns", "exec", netns] if netns else []  # a test host of our own
         proc = subprocess.Popen(
-            [*SWARM, *args],
+            [*prefix, *SWARM, *args],
             stdout=out,
             stderr=err,
             text=True,

@@ -52,3 +52,16 @@ def test_poisson_matches_its_rate():
         assert abs(k.mean() - lam) < 4 * np.sqrt(lam / key.size) + 1e-9
         assert abs(k.var() / lam - 1) < 0.05
     assert streams.poisson(key, 3, np.zeros(key.shape)).sum() == 0
+
+
+def test_scalar_and_broadcast_coordinates_work_as_the_emulator_uses_them():
+    # the environment folds (seed, run, purpose, task) with a scalar robot, a robot folds its own id
+    arrival = streams.stream_key(5, 0, Purpose.ARRIVAL, task=np.arange(4))
+    assert arrival.shape == (4,)
+    assert streams.poisson(arrival, 2, np.full(4, 10.0)).shape == (4,)
+    one = streams.stream_key(5, 0, Purpose.SELECT, robot=np.array([3]))
+    assert one.shape == (1,) and 0 <= streams.uniform(one, 9)[0] < 1
+    scalar = streams.stream_key(5, 0, Purpose.CRASH)
+    assert np.shape(scalar) == () and 0 <= float(streams.uniform(scalar, 1)) < 1
+    many = streams.stream_key(5, 0, Purpose.SELECT, robot=np.arange(10))
+    assert streams.uniform(many, 9)[3] == streams.uniform(one, 9)[0]

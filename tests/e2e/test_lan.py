@@ -1,0 +1,71 @@
+"""Several machines on a LAN: the environment on one host, robots on another.
+
+The hosts are network namespaces this test creates (joined by a veth pair, on
+addresses that exist only inside them) and removes afterwards, even on failure.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import uuid
+
+import pytest
+
+from orchestrator.logread import iter_messages
+
+pytestmark = [pytest.mark.slow, pytest.mark.netns]
+
+HUB_ADDR, ROBOT_ADDR = "10.213.77.1", "10.213.77.2"
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
+
+
+@pytest.fixture
+def two_hosts():
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("needs root and iproute2 to make network namespaces")
+    tag = uuid.uuid4().hex[:6]
+    hub, robots = f"swarm-hub-{tag}", f"swarm-bots-{tag}"
+    made: list[str] = []
+    try:
+        for ns in (hub, robots):
+            _ip("netns", "add", ns)
+            made.append(ns)
+            _ip("-n", ns, "link", "set", "lo", "up")
+        _ip("link", "add", f"vh{tag}", "netns", hub, "type", "veth", "peer", "name", f"vr{tag}", "netns", robots)
+        _ip("-n", hub, "addr", "add", f"{HUB_ADDR}/30", "dev", f"vh{tag}")
+        _ip("-n", robots, "addr", "add", f"{ROBOT_ADDR}/30", "dev", f"vr{tag}")
+        _ip("-n", hub, "link", "set", f"vh{tag}", "up")
+        _ip("-n", robots, "link", "set", f"vr{tag}", "up")
+        yield hub, robots
+    finally:
+        for ns in made:
+            pids = subprocess.run(["ip", "netns", "pids", ns], capture_output=True, text=True).stdout.split()
+            for pid in pids:
+                subprocess.run(["kill", "-9", pid], capture_output=True)
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+def test_robots_on_another_host_join_over_tcp(swarm, tmp_path, two_hosts):
+    hub, robots = two_hosts
+    logs = tmp_path / "logs"
+    up = swarm.start("up", "--robots", "6", "--spawn", "2", "--listen", f"{HUB_ADDR}:7447", "--run-id", "lan",
+                     "--log-dir", str(logs), "--quiet", "--json", "--lockstep", "--loads", "20,20,20,20",
+                     "--join-timeout-s", "60", netns=hub)
+    remote = swarm.start("robot", "--connect", f"tcp/{HUB_ADDR}:7447", "--run-id", "lan", "--ids", "2-5",
+                         netns=robots)
+    done = swarm.wait(up, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["cleared"] and summary["joins"] == 6 and summary["rejected"] == 0
+    robots_done = swarm.wait(remote, timeout=30)
+    assert robots_done.returncode == 0, robots_done.stderr[-2000:]
+    joins = [m.data for m in iter_messages(logs / "lan.mcap", topics="/fault") if m.data["kind"] == "join"]
+    assert sorted(j["robot"] for j in joins) == list(range(6))
+    assert not swarm.leftovers()
+
