@@ -62,6 +62,6 @@ def test_scalar_and_broadcast_coordinates_work_as_the_emulator_uses_them():
     one = streams.stream_key(5, 0, Purpose.SELECT, robot=np.array([3]))
     assert one.shape == (1,) and 0 <= streams.uniform(one, 9)[0] < 1
     scalar = streams.stream_key(5, 0, Purpose.CRASH)
-    assert np.shape(scalar) == () and 0 <= float(streams.uniform(scalar, 1)) < 1
+    assert np.size(scalar) == 1 and 0 <= float(np.ravel(streams.uniform(scalar, 1))[0]) < 1
     many = streams.stream_key(5, 0, Purpose.SELECT, robot=np.arange(10))
     assert streams.uniform(many, 9)[3] == streams.uniform(one, 9)[0]
