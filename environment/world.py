@@ -75,8 +75,12 @@ class WorldParams:
 
 def arrival_rates(params: WorldParams, tick: int) -> np.ndarray:
     """lambda_j(t) = max(0, lambda0_j - alpha * t) (eq. 13), shape (K,)."""
-    lam0 = np.asarray(params.arrivals, dtype=np.float64)
-    return np.maximum(0.0, lam0 - params.arrival_decay * tick)
+    return decayed_rates(np.asarray(params.arrivals, dtype=np.float64), params.arrival_decay, tick)
+
+
+def decayed_rates(initial: np.ndarray, decay, tick: int) -> np.ndarray:
+    """Eq. 13 for arrays: ``initial`` (..., K) rates, ``decay`` scalar or (..., 1)."""
+    return np.maximum(0.0, initial - decay * tick)
 
 
 def arrivals(params: WorldParams, key: np.ndarray, tick: int) -> np.ndarray:
@@ -86,15 +90,34 @@ def arrivals(params: WorldParams, key: np.ndarray, tick: int) -> np.ndarray:
     return streams.poisson(key, tick, arrival_rates(params, tick))
 
 
-def observe(loads: np.ndarray, noise: float, key: np.ndarray, tick: int) -> np.ndarray:
+def observe(loads: np.ndarray, noise, key: np.ndarray, tick: int) -> np.ndarray:
     """Each robot's noisy perception ``s = max(0, L (1 + S))``, ``S ~ N(0, noise)`` (eq. 11).
 
-    ``loads``: (..., K); ``key``: a NOISE stream key (..., N, K). Returns (..., N, K).
+    ``loads``: (..., K); ``key``: a NOISE stream key (..., N, K); ``noise`` a float,
+    or one level per leading index (shape ``loads.shape[:-1]``). Returns (..., N, K)
+    in the memory layout of ``key``.
+
+    Tasks are paired: the draw of task j (j < ceil(K/2)) gives the cosine normal to
+    task j and the sine normal to task j + ceil(K/2) (independent, see
+    :func:`streams.normal_pair`), so the keys of the upper half are never read.
+    Computed as ``L * max(0, 1 + S)``: the same value for ``L >= 0`` and never -0.0.
     """
-    true = np.asarray(loads, dtype=np.float64)[..., None, :]
-    if noise == 0:
-        return np.broadcast_to(true, np.shape(key)).copy()
-    return np.maximum(0.0, true * (1.0 + noise * streams.normal(key, tick)))
+    true = np.asarray(loads, dtype=np.float64)
+    noise = np.asarray(noise, dtype=np.float64)
+    out = np.empty_like(key, dtype=np.float64)
+    n_tasks = out.shape[-1]
+    if not noise.any():
+        out[...] = true[..., None, :]
+        return out
+    half = (n_tasks + 1) // 2
+    lower, upper = streams.normal_pair(key[..., :half], tick, noise[..., None, None])
+    clamp = float(noise.max()) * streams.MAX_RADIUS >= 0.999  # else 1 + S > 0 always
+    for s, tasks in ((lower, slice(0, half)), (upper[..., : n_tasks - half], slice(half, None))):
+        s += 1.0
+        if clamp:
+            np.maximum(s, 0.0, out=s)
+        np.multiply(s, true[..., None, tasks], out=out[..., tasks])
+    return out
 
 
 def one_hot(choice: np.ndarray, n_tasks: int) -> np.ndarray:
@@ -113,6 +136,15 @@ class Work:
     wasted: np.ndarray  # (...,) robots on a task with nothing left for them
 
 
+def small_index(choice: np.ndarray, n_tasks: int) -> np.ndarray:
+    """Task indices (-1 idle) in the narrowest signed integer type that holds them.
+
+    Per-task masks ``choice == j`` on int8 run ~8 times faster than on int64.
+    """
+    dtype = np.int8 if n_tasks < 127 else np.int16 if n_tasks < 32_000 else np.int64
+    return np.asarray(choice).astype(dtype, copy=False)
+
+
 def apply_work(loads: np.ndarray, choice: np.ndarray, rates: np.ndarray | None) -> Work:
     """Robots work the tasks they chose: ``done = min(L, sum of w)`` (MODEL.md step 4).
 
@@ -120,18 +152,37 @@ def apply_work(loads: np.ndarray, choice: np.ndarray, rates: np.ndarray | None) 
     task j when it chose j, ``L[j] > 0`` before the work and it can work j.
     """
     loads = np.asarray(loads, dtype=np.int64)
+    choice = np.asarray(choice)
+    if rates is not None:
+        return _apply_rated_work(loads, choice, rates)
+    n_tasks = loads.shape[-1]
+    small = small_index(choice, n_tasks)
+    robots_on = np.empty(np.broadcast_shapes(loads.shape, small.shape[:-1] + (1,)), np.int64)
+    # task j where it has load, else -2, which no choice equals
+    loaded = np.where(loads > 0, np.arange(n_tasks), -2).astype(small.dtype)
+    performed_any = np.zeros(small.shape, dtype=bool)
+    for j in range(n_tasks):  # per-task masks: a reduction over a size-K axis is slow
+        np.add.reduce(small == j, axis=-1, dtype=np.int64, out=robots_on[..., j])
+        performed_any |= small == loaded[..., j, None]
+    done = np.minimum(loads, robots_on)
+    performed = small + 1
+    performed *= performed_any
+    performed -= 1
+    wasted = np.maximum(0, robots_on - loads).sum(axis=-1)
+    return Work(loads - done, done, robots_on, performed.astype(np.int64), wasted)
+
+
+def _apply_rated_work(loads: np.ndarray, choice: np.ndarray, rates: np.ndarray) -> Work:
+    """:func:`apply_work` for heterogeneous (N, K) work rates."""
     n_tasks = loads.shape[-1]
     mask = one_hot(choice, n_tasks)
     robots_on = mask.sum(axis=-2)
-    effort = robots_on if rates is None else (mask * rates).sum(axis=-2)
+    effort = (mask * rates).sum(axis=-2)
     done = np.minimum(loads, effort)
     safe = np.maximum(choice, 0)
     had_load = np.take_along_axis(loads, safe, axis=-1) > 0
-    if rates is None:
-        able = True
-    else:
-        full = np.broadcast_to(rates, mask.shape)
-        able = np.take_along_axis(full, safe[..., None], axis=-1)[..., 0] > 0
+    full = np.broadcast_to(rates, mask.shape)
+    able = np.take_along_axis(full, safe[..., None], axis=-1)[..., 0] > 0
     performed = np.where((choice >= 0) & had_load & able, choice, -1)
     wasted = np.maximum(0, robots_on - loads).sum(axis=-1)
     return Work(loads - done, done, robots_on, performed, wasted)
@@ -143,10 +194,17 @@ def rewards(stimulus: np.ndarray, choice: np.ndarray, robots_on: np.ndarray) -> 
     ``s_j`` is the robot's own perceived count of the task it chose; an idle
     robot gets 0. Returns int8 (..., N).
     """
-    safe = np.maximum(choice, 0)
-    perceived = np.take_along_axis(stimulus, safe[..., None], axis=-1)[..., 0]
-    crowd = np.take_along_axis(robots_on, safe, axis=-1)
-    return ((choice >= 0) & (perceived > 0) & (crowd <= perceived)).astype(np.int8)
+    n_tasks = stimulus.shape[-1]
+    small = small_index(choice, n_tasks)
+    crowd = np.asarray(robots_on, dtype=np.float64)  # exact for counts below 2**53
+    reward = np.zeros(small.shape, dtype=bool)
+    for j in range(n_tasks):
+        perceived = stimulus[..., j]
+        ok = perceived > 0
+        ok &= crowd[..., j, None] <= perceived
+        ok &= small == j
+        reward |= ok
+    return reward.view(np.int8)
 
 
 def is_cleared(params: WorldParams, loads: np.ndarray, tick: int) -> np.ndarray:

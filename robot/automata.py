@@ -16,9 +16,15 @@ def update_probabilities(
     """On reward, p_i += lam (1 - p_i) for the chosen task, p_j -= lam p_j for the rest.
 
     Eqs. 5-6; on penalty (``reward == 0``) nothing changes (inaction). Rows stay
-    on the simplex: (1 - lam) + lam = 1.
+    on the simplex: (1 - lam) + lam = 1. The result keeps the layout of ``probabilities``.
     """
+    n_tasks = probabilities.shape[-1]
+    task = np.asarray(task)
     rate = learning_rate * (np.asarray(reward, dtype=np.float64) * (task >= 0))
-    rate = rate[..., None]
-    mask = task[..., None] == np.arange(probabilities.shape[-1])
-    return probabilities * (1.0 - rate) + np.where(mask, rate, 0.0)
+    keep = 1.0 - rate
+    small = task.astype(np.int8 if n_tasks < 127 else np.int64, copy=False)
+    out = np.empty_like(probabilities, dtype=np.float64)
+    for j in range(n_tasks):
+        column = np.multiply(probabilities[..., j], keep, out=out[..., j])
+        column += np.multiply(small == j, rate)  # rate or +0.0: as np.where(mask, rate, 0)
+    return out

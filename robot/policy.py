@@ -72,9 +72,9 @@ class PolicyParams:
 class RobotKeys:
     """The fixed part of every robot's random streams (see :mod:`environment.streams`)."""
 
-    init: np.ndarray  # (..., N, K)
+    init: np.ndarray | None  # (..., N, K); None once the initial state is drawn
     select: np.ndarray  # (..., N)
-    tie_break: np.ndarray  # (..., N, K)
+    tie_break: np.ndarray | streams.DeferredKey  # (..., N, K), read only where rows tie
 
     @classmethod
     def make(cls, seed: int, robots, n_tasks: int, run=0) -> RobotKeys:
@@ -94,7 +94,8 @@ class RobotKeys:
 def initial_state(params: PolicyParams, keys: RobotKeys) -> np.ndarray:
     """Thresholds uniform in [theta_min, theta_max], or probabilities 1/K (eq. 8)."""
     if params.algorithm == "automata":
-        return automata.initial_probabilities(keys.init.shape, params.n_tasks)
+        shape = (keys.tie_break if keys.init is None else keys.init).shape
+        return automata.initial_probabilities(shape, params.n_tasks)
     return threshold.initial_thresholds(keys.init, params.theta_min, params.theta_max)
 
 
@@ -129,17 +130,34 @@ def select_max(scores: np.ndarray, tie_key: np.ndarray, tick: int, may_idle: boo
     draws are made only for the rows that tie; being a pure function of the
     coordinates, they are the same draws a full computation would make.
     """
-    best = scores.max(axis=-1, keepdims=True)
-    is_best = scores == best
-    choice = is_best.argmax(axis=-1)
-    tied = is_best.sum(axis=-1) > 1
+    n_tasks = scores.shape[-1]
+    columns = [scores[..., j] for j in range(n_tasks)]  # K is small: slices beat axis=-1
+    best = columns[0].copy()
+    for column in columns[1:]:
+        np.maximum(best, column, out=best)
+    small = np.uint8 if n_tasks < 127 else np.int64
+    count = np.zeros(best.shape, dtype=small)
+    index = np.zeros(best.shape, dtype=small)  # the best task, where it is unique
+    is_best = []
+    for j, column in enumerate(columns):
+        hit = column == best
+        is_best.append(hit)
+        count += hit
+        if j:
+            index += np.multiply(hit, j, dtype=small)
+    tied = count > 1
+    positive = best > 0
     if may_idle:
-        tied &= best[..., 0] > 0
+        tied &= positive
+    choice = index.astype(np.int64)
     if tied.any():
         draw = streams.uniform(tie_key[tied], tick)
-        choice[tied] = np.where(is_best[tied], draw, -1.0).argmax(axis=-1)
+        best_rows = np.stack([hit[tied] for hit in is_best], axis=-1)
+        choice[tied] = np.where(best_rows, draw, -1.0).argmax(axis=-1)
     if may_idle:
-        choice = np.where(best[..., 0] > 0, choice, -1)
+        choice += 1
+        choice *= positive
+        choice -= 1
     return choice
 
 
@@ -147,14 +165,22 @@ def select_random(scores: np.ndarray, key: np.ndarray, tick: int, may_idle: bool
     """The strictly random method: one U(0,1) draw, inversion of the cumulative scores.
 
     For RTM the scores are normalised by ``max(1, sum T)`` and the leftover mass
-    is "do nothing" (-1); LA scores are a distribution and never idle.
+    is "do nothing" (-1); LA scores are a distribution and never idle. The
+    normalisation scales the draw (``u * max(1, sum T)``) rather than dividing the
+    K partial sums; the sums run over tasks in index order.
     """
-    cumulative = np.cumsum(scores, axis=-1)
-    if may_idle:
-        cumulative = cumulative / np.maximum(1.0, cumulative[..., -1:])
-    u = streams.uniform(key, tick)
-    choice = (cumulative <= u[..., None]).sum(axis=-1)
     n_tasks = scores.shape[-1]
+    cumulative = [scores[..., 0]]
+    for j in range(1, n_tasks):
+        cumulative.append(cumulative[-1] + scores[..., j])
+    u = streams.uniform(key, tick)
     if may_idle:
-        return np.where(choice >= n_tasks, -1, choice)
+        u *= np.maximum(1.0, cumulative[-1])
+    small = np.uint8 if n_tasks < 127 else np.int64
+    choice = np.zeros(u.shape, dtype=small)
+    for partial in cumulative:
+        choice += partial <= u
+    choice = choice.astype(np.int64)
+    if may_idle:  # past the last task: idle
+        return choice - (n_tasks + 1) * (choice >= n_tasks)
     return np.minimum(choice, n_tasks - 1)

@@ -18,7 +18,9 @@ def response(stimulus: np.ndarray, thresholds: np.ndarray, steepness: float) -> 
         s_n, theta_n = stimulus * stimulus, thresholds * thresholds
     else:
         s_n, theta_n = np.power(stimulus, steepness), np.power(thresholds, steepness)
-    return s_n / (s_n + theta_n)
+    theta_n += s_n
+    s_n /= theta_n
+    return s_n
 
 
 def update_thresholds(
@@ -26,8 +28,16 @@ def update_thresholds(
 ) -> np.ndarray:
     """theta -= sigma for the task performed, += sigma for every other (eqs. 2-3), clipped.
 
-    ``performed``: (..., N) task index, -1 when the robot performed nothing.
+    ``performed``: (..., N) task index, -1 when the robot performed nothing. The
+    result keeps the memory layout of ``thresholds``.
     """
-    mask = performed[..., None] == np.arange(thresholds.shape[-1])
-    step = np.where(mask, -sigma, sigma)
-    return np.clip(thresholds + step, theta_min, theta_max)
+    n_tasks = thresholds.shape[-1]
+    performed = np.asarray(performed)
+    small = performed.astype(np.int8 if n_tasks < 127 else np.int64, copy=False)
+    out = np.empty_like(thresholds, dtype=np.float64)
+    for j in range(n_tasks):
+        # sigma - 2 sigma is exactly -sigma: the step is +-sigma, as np.where would give
+        step = np.multiply(small == j, -2.0 * sigma)
+        step += sigma
+        np.add(thresholds[..., j], step, out=out[..., j])
+    return np.clip(out, theta_min, theta_max, out=out)

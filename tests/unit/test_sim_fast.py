@@ -1,0 +1,254 @@
+"""The fast simulator gives the plain tick loop's results bit for bit.
+
+The reference below is the simulator as first written: one batch, C-order keys
+from ``RobotKeys.make``, every run stepped until the last one clears. The fast
+one chunks, threads, stores task-major, drops cleared runs and batches
+configurations; none of that may change a bit, whatever the chunk size or the
+number of threads. Also: the core does not care about memory layout, the
+deferred key is the key, and the paired normals are normals.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from environment import oracle, streams, world
+from environment.streams import Purpose
+from environment.world import WorldParams
+from orchestrator.config import RunConfig
+from orchestrator.sim import simulate, simulate_many, task_major
+from robot import policy as core
+from robot.policy import PolicyParams, RobotKeys
+
+
+def reference(cfg: RunConfig, on_tick=None):
+    """The plain loop: (curves, final_state, stats, cleared, makespan, decisions, records)."""
+    params, pol = cfg.world, cfg.policy
+    R, N, K = cfg.runs, cfg.robots, params.n_tasks
+    rates = cfg.rates()
+    runs, ids, tasks = np.arange(R), np.arange(N), np.arange(K)
+    keys = RobotKeys.make(cfg.seed, ids, K, run=runs)
+    noise_key = streams.stream_key(
+        cfg.seed, runs[:, None, None], Purpose.NOISE, robot=ids[:, None], task=tasks
+    )
+    arrival_key = streams.stream_key(cfg.seed, runs[:, None], Purpose.ARRIVAL, task=tasks)
+    state = core.initial_state(pol, keys)
+    loads = np.tile(np.asarray(params.loads, dtype=np.int64), (R, 1))
+    done_runs = np.zeros(R, dtype=bool)
+    makespan = np.full(R, params.max_ticks)
+    stats = np.zeros((4, R), dtype=np.int64)
+    last_task = np.full((R, N), -1)
+    curves, records, decisions = [], [], 0
+    oracle_rates = rates if rates is not None else np.ones((N, K), dtype=np.int64)
+    for tick in range(params.max_ticks):
+        loads = loads + world.arrivals(params, arrival_key, tick)
+        if cfg.algorithm == "oracle":
+            stimulus, choice = None, oracle.assign(loads, oracle_rates)
+        else:
+            stimulus = world.observe(loads, params.noise, noise_key, tick)
+            choice = core.choose_task(pol, state, stimulus, keys, tick)
+        work = world.apply_work(loads, choice, rates)
+        feedback = None
+        if cfg.algorithm == "threshold":
+            feedback = work.performed
+            state = core.learn(pol, state, feedback)
+        elif cfg.algorithm == "automata":
+            feedback = world.rewards(stimulus, choice, work.robots_on)
+            state = core.learn(pol, state, choice, feedback)
+        active = ~done_runs
+        busy = (choice >= 0).sum(axis=-1)
+        switched = (choice >= 0) & (last_task >= 0) & (choice != last_task)
+        tick_stats = (busy - work.wasted, work.wasted, N - busy, switched.sum(axis=-1))
+        stats += np.where(active, tick_stats, 0)
+        last_task = np.where(choice >= 0, choice, last_task)
+        decisions += int(active.sum()) * N
+        loads = work.loads
+        curves.append(loads.copy())
+        records.append(
+            (choice[0].copy(), state[0].copy(), None if stimulus is None else stimulus[0])
+        )
+        cleared = world.is_cleared(params, loads, tick) & active
+        makespan[cleared] = tick + 1
+        done_runs |= cleared
+        if done_runs.all():
+            break
+    return np.stack(curves), state, stats, done_runs, makespan, decisions, records
+
+
+def assert_same(result, ref):
+    curves, state, stats, cleared, makespan, decisions, _ = ref
+    np.testing.assert_array_equal(result.curves, curves)
+    np.testing.assert_array_equal(result.final_state, state)
+    for got, want in zip(
+        (result.work_ticks, result.wasted_ticks, result.idle_ticks), stats, strict=False
+    ):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(result.switches_per_robot, stats[3] / result.config.robots)
+    np.testing.assert_array_equal(result.cleared, cleared)
+    np.testing.assert_array_equal(result.makespan, makespan)
+    assert result.decisions == decisions
+
+
+def config(
+    algorithm, selection, noise, dynamic, robots, runs, seed, max_ticks, loads=(9, 3, 0, 14)
+):
+    world_params = WorldParams(
+        loads=loads,
+        noise=noise,
+        arrivals=(3.0,) if dynamic else None,
+        arrival_decay=0.5,
+        max_ticks=max_ticks,
+    )
+    policy = PolicyParams(
+        algorithm="threshold" if algorithm == "oracle" else algorithm,
+        selection=selection,
+        n_tasks=world_params.n_tasks,
+    )
+    return RunConfig(
+        world=world_params, policy=policy, algorithm=algorithm, robots=robots, runs=runs, seed=seed
+    )
+
+
+configs = st.builds(
+    config,
+    algorithm=st.sampled_from(["threshold", "automata", "fixed", "oracle"]),
+    selection=st.sampled_from(["max", "random"]),
+    noise=st.sampled_from([0.0, 0.005, 0.2, 2.0]),
+    dynamic=st.booleans(),
+    robots=st.integers(1, 6),
+    runs=st.integers(1, 7),
+    seed=st.integers(0, 2**40),
+    max_ticks=st.sampled_from([3, 40, 400]),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(cfg=configs, chunk_runs=st.integers(1, 8), threads=st.sampled_from([1, 2]))
+def test_the_fast_simulator_is_the_plain_loop(cfg, chunk_runs, threads):
+    cells = chunk_runs * cfg.robots * cfg.world.n_tasks
+    result = simulate(cfg, keep_curves=True, threads=threads, chunk_cells=cells)
+    assert_same(result, reference(cfg))
+
+
+def test_threshold_random_tail_with_early_clears_and_a_cut_off():
+    """Runs clear hundreds of ticks apart, and some never do: the dropped runs' replay."""
+    cfg = config("threshold", "random", 0.05, False, 30, 12, 7, 900, loads=(100, 200, 300, 400))
+    ref = reference(cfg)
+    assert ref[3].any() and not ref[3].all()  # some clear, some hit max_ticks
+    for threads, runs_per_chunk in ((1, 1), (2, 3), (1, 12)):
+        cells = runs_per_chunk * cfg.robots * 4
+        assert_same(simulate(cfg, keep_curves=True, threads=threads, chunk_cells=cells), ref)
+
+
+def test_on_tick_records_run_zero_every_tick():
+    cfg = config("automata", "max", 0.2, True, 6, 5, 3, 400)
+    _, _, _, _, _, _, want = reference(cfg)
+    got = []
+    simulate(cfg, on_tick=got.append, chunk_cells=6 * 4)
+    assert len(got) == len(want)
+    for rec, (choice, state, stimulus) in zip(got, want, strict=True):
+        np.testing.assert_array_equal(rec.choice, choice)
+        np.testing.assert_array_equal(rec.state, state)
+        np.testing.assert_array_equal(rec.stimulus, stimulus)
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    cfgs=st.lists(configs, min_size=2, max_size=6),
+    chunk_runs=st.integers(1, 20),
+    threads=st.sampled_from([1, 2]),
+)
+def test_many_configurations_in_one_batch_are_each_alone(cfgs, chunk_runs, threads):
+    cfgs = [c.with_(robots=cfgs[0].robots) for c in cfgs]  # share N, so some batch together
+    together = simulate_many(cfgs, keep_curves=True, threads=threads, chunk_cells=chunk_runs * 4)
+    for cfg, result in zip(cfgs, together, strict=True):
+        assert result.config == cfg
+        assert_same(result, reference(cfg))
+
+
+@pytest.mark.parametrize("algorithm", ["threshold", "automata"])
+@pytest.mark.parametrize("selection", ["max", "random"])
+def test_the_core_does_not_care_about_memory_layout(algorithm, selection):
+    params = PolicyParams(algorithm=algorithm, selection=selection)
+    keys = RobotKeys.make(5, np.arange(50), 4, run=np.arange(3))
+    noise_key = streams.stream_key(
+        5,
+        np.arange(3)[:, None, None],
+        Purpose.NOISE,
+        robot=np.arange(50)[:, None],
+        task=np.arange(4),
+    )
+    loads = np.array([[0, 3, 50, 7], [1, 1, 1, 1], [400, 0, 0, 2]])
+    state = core.initial_state(params, keys)
+    tm = RobotKeys(task_major(keys.init), keys.select, task_major(keys.tie_break))
+    tm_state = task_major(state)
+    for tick in range(5):
+        s = world.observe(loads, 0.3, noise_key, tick)
+        tm_s = world.observe(loads, np.full(3, 0.3), task_major(noise_key), tick)
+        np.testing.assert_array_equal(s, tm_s)
+        choice = core.choose_task(params, state, s, keys, tick)
+        np.testing.assert_array_equal(choice, core.choose_task(params, tm_state, tm_s, tm, tick))
+        work = world.apply_work(loads, choice, None)
+        reward = world.rewards(s, choice, work.robots_on)
+        np.testing.assert_array_equal(reward, world.rewards(tm_s, choice, work.robots_on))
+        task = work.performed if algorithm == "threshold" else choice
+        state = core.learn(params, state, task, reward)
+        tm_state = core.learn(params, tm_state, task, reward)
+        np.testing.assert_array_equal(state, tm_state)
+
+
+def test_a_deferred_key_is_the_key():
+    full = streams.stream_key(
+        11,
+        np.arange(4)[:, None, None],
+        Purpose.TIE_BREAK,
+        robot=np.arange(9)[:, None],
+        task=np.arange(5),
+    )
+    partial = streams.fold_robot(11, np.arange(4)[:, None], Purpose.TIE_BREAK, robot=np.arange(9))
+    deferred = streams.DeferredKey(partial, 5)
+    assert deferred.shape == full.shape
+    mask = np.random.default_rng(0).uniform(size=(4, 9)) > 0.6
+    np.testing.assert_array_equal(deferred[mask], full[mask])
+    np.testing.assert_array_equal(np.asarray(deferred), full)
+
+
+def test_paired_normals_are_independent_normals():
+    key = streams.stream_key(8, 0, Purpose.NOISE, robot=np.arange(200_000))
+    z1, z2 = streams.normal_pair(key, 4)
+    for z in (z1, z2):
+        assert abs(z.mean()) < 0.01 and abs(z.std() - 1) < 0.01
+        # the normal CDF at a few points, to about 3 standard errors
+        for x in (-2.5, -1.0, 0.0, 0.5, 1.96):
+            want = 0.5 * (1 + math.erf(x / math.sqrt(2)))
+            assert abs(np.mean(z <= x) - want) < 3 * math.sqrt(want * (1 - want) / z.size) + 1e-4
+    assert abs(np.corrcoef(z1, z2)[0, 1]) < 0.01
+    assert abs(np.corrcoef(z1**2, z2**2)[0, 1]) < 0.01  # not just uncorrelated
+    assert max(np.abs(z1).max(), np.abs(z2).max()) <= streams.MAX_RADIUS
+    a, b = streams.normal_pair(key, 4, scale=np.full(key.shape, 0.5))
+    np.testing.assert_array_equal(a, z1 * 0.5)
+    np.testing.assert_array_equal(b, z2 * 0.5)
+
+
+def test_float32_trigonometry_is_the_same_at_any_position_or_stride():
+    """The angle's cos/sin must not depend on where it sits in an array (one robot vs a batch)."""
+    angle = np.arange(1 << 24, dtype=np.int64).astype(np.float32) * streams._ANGLE_STEP
+    for trig in (np.cos, np.sin):
+        whole = trig(angle)
+        np.testing.assert_array_equal(trig(angle[1::3]), whole[1::3])
+        np.testing.assert_array_equal(trig(angle[::-1])[::-1], whole)
+        for start in (0, 5, 77777):
+            for length in (1, 3, 17):
+                part = angle[start : start + length]
+                np.testing.assert_array_equal(trig(part), whole[start : start + length])
+
+
+def test_poisson_counts_do_not_depend_on_the_neighbours_rates():
+    key = streams.stream_key(2, 0, Purpose.ARRIVAL, robot=np.arange(30_000))
+    lam = np.where(np.arange(30_000) % 2, 400.0, 0.7)
+    together = streams.poisson(key, 9, lam)
+    alone = streams.poisson(key[::2], 9, lam[::2])
+    np.testing.assert_array_equal(together[::2], alone)
