@@ -229,11 +229,11 @@ def robot(
     ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
 ) -> None:
     """Start robot processes on this machine for a run whose environment runs elsewhere."""
-    from environment.bus import _check_endpoint
+    from environment.bus import check_endpoint
     from orchestrator.launch import RobotFleet, parse_ids
 
     try:
-        _check_endpoint(connect, "connect")
+        check_endpoint(connect, "connect")
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--connect'") from None
     try:

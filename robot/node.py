@@ -18,6 +18,7 @@ import os
 import signal
 import socket
 import sys
+import threading
 import time
 
 import numpy as np
@@ -30,7 +31,6 @@ from robot.faults import FaultParams, Injector
 
 HELLO_EVERY_S = 0.25
 ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
-WAIT_S = 0.5
 
 
 class Stop(Exception):
@@ -60,9 +60,19 @@ class RobotNode:
         self.last_feedback_tick = -1
         self.stopped = False
 
-    def _on_env_token(self, sample) -> None:  # a Zenoh callback: only set a flag
+    def _on_env_token(self, sample) -> None:  # a Zenoh callback: no blocking, no Zenoh calls
         gone = sample.kind == zenoh.SampleKind.DELETE
         self.env_seen_gone = time.monotonic() if gone else None
+        if gone:  # wake the blocked main loop later if the environment stays gone
+            timer = threading.Timer(ENV_GONE_S, self._env_gone)
+            timer.daemon = True
+            timer.start()
+
+    def _env_gone(self) -> None:
+        gone = self.env_seen_gone
+        if gone is not None and time.monotonic() - gone >= ENV_GONE_S * 0.99:
+            print(f"robot {self.robot}: the environment is gone; leaving", file=sys.stderr)
+            os.kill(os.getpid(), signal.SIGTERM)  # unwinds the main loop through Stop
 
     # --- lifecycle ------------------------------------------------------------------------
 
@@ -74,7 +84,6 @@ class RobotNode:
                 self._dispatch(sample)
                 if self.stopped:
                     return
-            self._check_env()
 
     def _welcome(self, msg: wire.Welcome) -> None:
         config = msg.config
@@ -94,18 +103,12 @@ class RobotNode:
             for sample in bus.drain(self.inbox, self._wait_s()):
                 self._dispatch(sample)
             self._release_due()
-            self._check_env()
 
-    def _check_env(self) -> None:
-        gone = self.env_seen_gone
-        if gone is not None and time.monotonic() - gone > ENV_GONE_S:
-            print(f"robot {self.robot}: the environment is gone; leaving", file=sys.stderr)
-            self.stopped = True
-
-    def _wait_s(self) -> float:
+    def _wait_s(self) -> float | None:
+        """Block until the next message, or until the next held (delayed) message is due."""
         if not self.pending:
-            return WAIT_S
-        return min(WAIT_S, max(0.0, self.pending[0][0] - time.monotonic()))
+            return None  # one thread hand-over cheaper than a timed wait (environment.bus)
+        return max(0.0, self.pending[0][0] - time.monotonic())
 
     # --- messages -------------------------------------------------------------------------
 

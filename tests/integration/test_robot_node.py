@@ -1,0 +1,122 @@
+"""A real robot process against a hand-driven hub: the wire seen from the robot's side."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from environment import bus
+from environment import protocol as wire
+from robot import policy as core
+from robot.policy import PolicyParams
+
+RUN = "node-test"
+
+
+@pytest.fixture
+def hub():
+    port = bus.free_tcp_port()
+    session = bus.open_session(bus.make_config("router", listen=[bus.endpoint("127.0.0.1", port)]))
+    procs: list[subprocess.Popen] = []
+
+    def spawn(robot: int) -> subprocess.Popen:
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "robot",
+                "--connect",
+                f"tcp/127.0.0.1:{port}",
+                "--run-id",
+                RUN,
+                "--id",
+                str(robot),
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        procs.append(proc)
+        return proc
+
+    inbox = bus.declare_fifo_subscriber(session, f"swarm/{RUN}/robot/**")
+    try:
+        yield session, inbox, spawn
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(10)
+        inbox.undeclare()
+        session.close()
+
+
+def next_message(inbox, kind: str, timeout_s: float = 20.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for sample in bus.drain(inbox, 0.2):
+            robot, got = wire.parse_robot_key(str(sample.key_expr))
+            if got == kind:
+                return robot, wire.BY_KIND[kind].decode(sample.payload.to_bytes())
+    raise AssertionError(f"no {kind} message within {timeout_s} s")
+
+
+CONFIG = {
+    "policy": {"algorithm": "threshold", "selection": "max", "n_tasks": 4},
+    "algorithm": "threshold",
+    "seed": 42,
+    "faults": {"loss": 0.0},
+}
+
+
+def test_a_robot_joins_decides_with_the_core_and_stops(hub):
+    session, inbox, spawn = hub
+    proc = spawn(3)
+    robot, hello = next_message(inbox, "hello")
+    assert robot == 3 and hello.pid == proc.pid
+    session.put(wire.to_robot_key(RUN, 3, "welcome"), wire.Welcome(3, -1, CONFIG).encode())
+    params = PolicyParams(**CONFIG["policy"])
+    keys = core.RobotKeys.make(42, np.array([3]), 4)
+    state = core.initial_state(params, keys)
+    loads = [[50.0, 10.0, 0.0, 80.0], [49.0, 10.0, 0.0, 79.0]]
+    expected = -1
+    for tick, row in enumerate(loads):
+        feedback = (-1, -1, 0) if tick == 0 else (0, expected, 0)
+        session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(tick, 3, row, *feedback).encode())
+        if tick:
+            state = core.learn(params, state, np.array([expected]))
+        expected = int(core.choose_task(params, state, np.array([row]), keys, tick)[0])
+        _, choice = next_message(inbox, "choice")
+        assert (choice.tick, choice.robot, choice.task) == (tick, 3, expected)
+        assert choice.state == state[0].tolist()
+    # a malformed observation is ignored, and the robot goes on
+    session.put(wire.to_robot_key(RUN, 3, "obs"), b"\x93garbage")
+    session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(2, 3, loads[1], -1, -1, 0).encode())
+    assert next_message(inbox, "choice")[1].tick == 2
+    session.put(wire.to_robot_key(RUN, 3, "control"), wire.Control("stop", "test").encode())
+    assert proc.wait(10) == 0
+    assert "ignored a bad obs message" in proc.stderr.read()
+
+
+def test_a_robot_leaves_when_the_environment_is_gone(hub):
+    session, inbox, spawn = hub
+    token = session.liveliness().declare_token(wire.alive_key(RUN, "env"))
+    proc = spawn(0)
+    next_message(inbox, "hello")
+    session.put(wire.to_robot_key(RUN, 0, "welcome"), wire.Welcome(0, -1, CONFIG).encode())
+    time.sleep(0.5)
+    token.undeclare()
+    assert proc.wait(20) == 0
+    assert "the environment is gone" in proc.stderr.read()
+
+
+def test_a_robot_exits_cleanly_on_sigterm(hub):
+    _, inbox, spawn = hub
+    proc = spawn(1)
+    next_message(inbox, "hello")
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(10) == 0
