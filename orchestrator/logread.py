@@ -45,7 +45,7 @@ class LogMessage(NamedTuple):
     topic: str
     log_time_ns: int
     publish_time_ns: int
-    data: dict
+    data: dict  # the raw JSON bytes instead, when read with decode=False
 
 
 def _open(path: str | os.PathLike) -> tuple[IO[bytes], bool]:
@@ -74,10 +74,12 @@ def _open(path: str | os.PathLike) -> tuple[IO[bytes], bool]:
 
 
 def iter_messages(
-    path: str | os.PathLike, topics: Iterable[str] | str | None = None
+    path: str | os.PathLike, topics: Iterable[str] | str | None = None, *, decode: bool = True
 ) -> Iterator[LogMessage]:
     """Yield the log's messages in file (= write) order, only `topics` if given.
 
+    With ``decode=False`` each message's ``data`` is its raw JSON bytes, for a
+    reader that decodes only what it needs (the analysis skips most payloads).
     A torn file yields every complete message, then warns once (`TornLogWarning`).
     Raises LogError at once, before the first message, for a path that is no log.
     """
@@ -85,13 +87,12 @@ def iter_messages(
         topics = (topics,)
     wanted = None if topics is None else frozenset(topics)
     f, intact = _open(path)
-    return _iter_messages(f, intact, os.fspath(path), wanted)
+    return _iter_messages(f, intact, os.fspath(path), wanted, json.loads if decode else bytes)
 
 
 def _iter_messages(
-    f: IO[bytes], intact: bool, path: str, wanted: frozenset[str] | None
+    f: IO[bytes], intact: bool, path: str, wanted: frozenset[str] | None, loads
 ) -> Iterator[LogMessage]:
-    loads = json.loads
     with f:
         if intact:
             try:
@@ -121,7 +122,8 @@ def _iter_messages(
     warnings.warn(
         TornLogWarning(
             f"{path} is torn (no summary or footer: its run was killed); recovered {count} "
-            f"complete {what}; `swarm log recover {path}` rewrites it as a valid indexed file"
+            f"complete {what}; `swarm log recover {path} FIXED.mcap` rewrites it as a valid "
+            "indexed file"
         ),
         stacklevel=2,
     )

@@ -27,15 +27,13 @@ TICK_NS = 1_000_000
 def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
     """Simulate one run (``cfg.runs == 1``) and log every tick of it to ``path``."""
     start_ns = time.time_ns()
-    metadata = {
-        "run": {
-            "config": cfg.to_dict(),
-            "seed": cfg.seed,
-            "source": "simulator",
-            "versions": _versions(),
-            "host": socket.gethostname(),
-            "started_ns": start_ns,
-        }
+    metadata = {  # the recorder writes these as the `run` metadata record, as the emulator's
+        "config": cfg.to_dict(),
+        "seed": cfg.seed,
+        "source": "simulator",
+        "versions": _versions(),
+        "host": socket.gethostname(),
+        "started_ns": start_ns,
     }
     keys = core.RobotKeys.make(cfg.seed, np.arange(cfg.robots), cfg.world.n_tasks)
     before = {"state": core.initial_state(cfg.policy, keys), "feedback": None}

@@ -69,3 +69,44 @@ def summarize(values) -> dict:
         "max": float(x.max()),
         "n": n,
     }
+
+
+def contrast(samples, weights) -> dict:
+    """``sum(w_i * mean_i)`` over independent samples, with a 95% Welch-Satterthwaite interval.
+
+    ``weights`` (1, -1) give the Welch difference of two means; (1, -1, -1, 1) a
+    difference of differences. ``{"estimate", "ci95": [lo, hi], "dof", "significant"}``;
+    ``significant`` is whether the interval excludes 0. The fractional degrees of
+    freedom are rounded down (a slightly wider, conservative interval). A sample
+    of fewer than 2 values gives no interval (None).
+    """
+    parts = [np.asarray(s, dtype=np.float64) for s in samples]
+    if len(parts) != len(weights) or any(p.size == 0 for p in parts):
+        raise ValueError(f"need one non-empty sample per weight: {len(parts)} vs {len(weights)}")
+    estimate = float(sum(w * p.mean() for w, p in zip(weights, parts, strict=True)))
+    if any(p.size < 2 for p in parts):
+        return {"estimate": estimate, "ci95": [None, None], "dof": None, "significant": None}
+    terms = [w * w * p.var(ddof=1) / p.size for w, p in zip(weights, parts, strict=True)]
+    var = float(sum(terms))
+    if var == 0:
+        exact = {"estimate": estimate, "ci95": [estimate, estimate], "dof": math.inf}
+        return {**exact, "significant": estimate != 0}
+    dof = float(var * var) / sum(t * t / (p.size - 1) for t, p in zip(terms, parts, strict=True))
+    half = t975(max(1, math.floor(dof))) * math.sqrt(var)
+    lo, hi = estimate - half, estimate + half
+    return {"estimate": estimate, "ci95": [lo, hi], "dof": dof, "significant": lo > 0 or hi < 0}
+
+
+def welch(a, b) -> dict:
+    """The difference of means ``mean(b) - mean(a)`` with its 95% Welch interval."""
+    return contrast([b, a], (1, -1))
+
+
+def proportion(successes: int, n: int) -> dict:
+    """A fraction with its 95% Wilson score interval."""
+    if n <= 0:
+        return {"estimate": None, "ci95": [None, None], "n": 0}
+    z, p = 1.96, successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return {"estimate": p, "ci95": [max(0.0, centre - half), min(1.0, centre + half)], "n": n}

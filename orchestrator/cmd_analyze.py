@@ -1,0 +1,173 @@
+"""`swarm analyze`, `swarm compare` and `swarm log recover`: run logs in, measures out.
+
+A thin edge over orchestrator.analysis: it expands paths, turns a bad log into
+one line on stderr with exit code 2, and prints (rich tables, or one JSON
+object with --json).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from orchestrator import analysis
+from orchestrator.logread import LogError, TornLogWarning
+
+log_app = typer.Typer(help="Run log tools.", no_args_is_help=True)
+
+
+def _fail(message: str) -> typer.Exit:
+    print(f"swarm: error: {message}", file=sys.stderr)
+    return typer.Exit(2)
+
+
+def expand(paths: list[Path]) -> list[Path]:
+    """Files as given; a directory stands for the .mcap files in it (sorted)."""
+    out = []
+    for p in paths:
+        if p.is_dir():
+            found = sorted(p.glob("*.mcap"))
+            if not found:
+                raise _fail(f"{p} holds no .mcap run logs; pass log files or a directory of them")
+            out += found
+        else:
+            out.append(p)
+    return out
+
+
+def analyse_paths(paths: list[Path], *, with_series: bool = True) -> list[dict]:
+    """The measures of every run; exit 2 with one line naming the first bad file."""
+    runs = []
+    for path in expand(paths):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", TornLogWarning)  # said below, on one line
+                run = analysis.read_run(path)
+            runs.append(analysis.run_measures(run, with_series=with_series))
+        except LogError as err:
+            raise _fail(str(err)) from None
+        except (ValueError, KeyError, TypeError, IndexError) as err:
+            raise _fail(
+                f"{path} is not a readable swarm run log ({type(err).__name__}: {err}); "
+                "pass a log written by `swarm up` or `swarm sim --out`"
+            ) from None
+        if run.torn:
+            print(f"swarm: warning: {run.torn}", file=sys.stderr)
+    return runs
+
+
+def analyze(
+    paths: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Run logs (.mcap), or directories of them.",
+            metavar="RUN.mcap...",
+            show_default=False,
+        ),
+    ],
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option(help="Draw the load curves and robots per task (mean and band) to this PNG."),
+    ] = None,
+) -> None:
+    """Measures of each run and their mean with a 95% interval: makespan, optimum, waste, switches, policies, faults."""
+    if plot is not None and not plot.parent.is_dir():
+        raise _fail(f"cannot write {plot}: {plot.parent} is not a directory (--plot)")
+    runs = analyse_paths(paths)
+    result = {"n": len(runs), "runs": runs, "mean": analysis.aggregate(runs)}
+    if plot is not None:
+        from orchestrator.plots import plot_runs
+
+        loads, robots = analysis.curves(runs)
+        first = runs[0]
+        title = f"{first['algorithm']}/{first['selection']}, {first['robots']} robots, noise {first['noise']:g}"
+        plot_runs(loads, robots, plot, title + (f" ({len(runs)} logs)" if len(runs) > 1 else ""))
+        result["plot"] = str(plot)
+    if json_out:
+        print(json.dumps(result))
+        return
+    from orchestrator.report_analysis import print_analysis
+
+    print_analysis(result)
+
+
+def compare(
+    a: Annotated[Path, typer.Argument(help="Baseline: a run log or a directory of them.")],
+    b: Annotated[Path, typer.Argument(help="Changed: a run log or a directory of them.")],
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+) -> None:
+    """The difference B - A of every measure, with its 95% Welch interval."""
+    from orchestrator.stats import welch
+
+    runs_a, runs_b = analyse_paths([a], with_series=False), analyse_paths([b], with_series=False)
+    emulated = any(r["source"] == "emulator" for r in runs_a + runs_b)
+    measures = analysis.MEASURES + (analysis.EMULATED_MEASURES if emulated else ())
+    rows = []
+    for key, label, lower_better in measures:
+        xa = [float(r[key]) for r in runs_a if r.get(key) is not None]
+        xb = [float(r[key]) for r in runs_b if r.get(key) is not None]
+        if not xa or not xb:
+            continue
+        diff = welch(xa, xb)
+        rows.append(
+            {
+                "measure": key,
+                "label": label,
+                "a": sum(xa) / len(xa),
+                "b": sum(xb) / len(xb),
+                "n_a": len(xa),
+                "n_b": len(xb),
+                "difference": diff["estimate"],
+                "ci95": diff["ci95"],
+                "significant": diff["significant"],
+                "reading": _reading(diff, lower_better),
+            }
+        )
+    result = {"a": str(a), "b": str(b), "n_a": len(runs_a), "n_b": len(runs_b), "measures": rows}
+    if json_out:
+        print(json.dumps(result))
+        return
+    from orchestrator.report_analysis import print_comparison
+
+    print_comparison(result)
+
+
+def _reading(diff: dict, lower_better: bool | None) -> str:
+    if diff["significant"] is None:
+        return "no interval: 1 run"
+    if not diff["significant"]:
+        return "no clear difference"
+    if lower_better is None:
+        return "higher" if diff["estimate"] > 0 else "lower"
+    better = (diff["estimate"] < 0) == lower_better
+    return "better" if better else "worse"
+
+
+@log_app.command("recover")
+def recover(
+    src: Annotated[Path, typer.Argument(help="A torn (or intact) run log.")],
+    dst: Annotated[Path, typer.Argument(help="Where to write the valid, indexed copy.")],
+    force: Annotated[bool, typer.Option("--force", help="Replace DST if it exists.")] = False,
+) -> None:
+    """Rewrite a run log cut short (a killed run, no footer) as a valid indexed MCAP file."""
+    from orchestrator.logread import recover as rewrite
+
+    try:
+        count = rewrite(src, dst, overwrite=force)
+    except LogError as err:
+        raise _fail(str(err)) from None
+    except FileExistsError as err:
+        raise _fail(f"{err}".replace("pass overwrite=True", "pass --force")) from None
+    except (ValueError, OSError) as err:
+        raise _fail(f"cannot recover {src} into {dst}: {err}") from None
+    print(f"recovered {count} messages from {src} into {dst}")

@@ -1,0 +1,164 @@
+"""`swarm experiment paper`: the paper's grid of experiments, figures, results.csv and REPORT.md."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from orchestrator import experiment as ex
+
+app = typer.Typer(help="Reproduce published experiments.", no_args_is_help=True)
+
+
+def _floats(text: str, option: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise typer.BadParameter(
+            f"expected comma-separated numbers, got {text!r}", param_hint=option
+        ) from None
+    if any(v < 0 for v in values):
+        raise typer.BadParameter(f"expected numbers >= 0, got {text!r}", param_hint=option)
+    return values
+
+
+def _names(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
+    values = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [v for v in values if v not in allowed]
+    if bad or not values:
+        raise typer.BadParameter(
+            f"expected some of {','.join(allowed)}, got {text!r}", param_hint=option
+        )
+    return values
+
+
+@app.command("paper")
+def paper(
+    out: Annotated[
+        Path, typer.Option(help="Directory to write figures, results.csv and REPORT.md to.")
+    ],
+    runs: Annotated[int, typer.Option(min=1, help="Repetitions per configuration.")] = 10,
+    robots: Annotated[int, typer.Option(min=1, help="Robots N.")] = 30,
+    seed: Annotated[int, typer.Option(min=0, help="Repetition r uses seed + r.")] = 0,
+    max_ticks: Annotated[
+        int, typer.Option(min=1, help="Stop a run that has not cleared.")
+    ] = 10_000,
+    emulate: Annotated[
+        bool,
+        typer.Option("--emulate", help="Run every repetition in the process emulator (lockstep)."),
+    ] = False,
+    algorithms: Annotated[
+        str, typer.Option(help="Subset of threshold,automata.")
+    ] = "threshold,automata",
+    selections: Annotated[str, typer.Option(help="Subset of max,random.")] = "max,random",
+    noises: Annotated[
+        str, typer.Option(help="Noise levels (std of S, eq. 11).")
+    ] = "0,0.005,0.05,0.2",
+    lambdas: Annotated[
+        str, typer.Option(help="Dynamic modes: lambda0 values (alpha 1); '' for none.")
+    ] = "10,20",
+    static: Annotated[
+        bool, typer.Option("--static/--no-static", help="Include static loads.")
+    ] = True,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the claims as one JSON object.")
+    ] = False,
+) -> None:
+    """The paper's experiments: RTM and LA, max and random, noise levels, static and dynamic loads."""
+    plan = ex.Plan(
+        algorithms=_names(algorithms, ex.ALGORITHMS, "'--algorithms'"),
+        selections=_names(selections, ex.SELECTIONS, "'--selections'"),
+        noises=_floats(noises, "'--noises'"),
+        lambdas=tuple(v for v in _floats(lambdas, "'--lambdas'") if v > 0),
+        static=static,
+        robots=robots,
+        runs=runs,
+        seed=seed,
+        max_ticks=max_ticks,
+    )
+    if not plan.settings():
+        raise typer.BadParameter(
+            "the grid is empty: give --static or some --lambdas", param_hint="'--lambdas'"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise typer.BadParameter(
+            f"cannot create {out}: {err.strerror}", param_hint="'--out'"
+        ) from None
+    from orchestrator import claims as cl
+    from orchestrator.report_analysis import print_claims
+
+    started = time.perf_counter()
+    outcomes = _run(plan, out, emulate)
+    wall_s = time.perf_counter() - started
+    label = f"{robots} robots, {runs} runs" + (", emulated" if emulate else "")
+    figures = ex.write_figures(outcomes, out, label)
+    ex.write_csv(outcomes, out / "results.csv")
+    found = cl.evaluate(outcomes, max_ticks)
+    header = {
+        "command": "swarm " + shlex.join(sys.argv[1:])
+        if sys.argv[1:2] == ["experiment"]
+        else "swarm experiment paper",
+        "backend": "process emulator, lockstep (one OS process per robot)"
+        if emulate
+        else "batch simulator",
+        "robots": robots,
+        "loads": list(plan.loads),
+        "runs": runs,
+        "seed": seed,
+        "max_ticks": max_ticks,
+        "wall_s": wall_s,
+    }
+    (out / "REPORT.md").write_text(cl.report(outcomes, found, header, figures))
+    (out / "plan.json").write_text(json.dumps(plan.to_dict(), indent=2))
+    if json_out:
+        print(
+            json.dumps(
+                {
+                    "out": str(out),
+                    "wall_s": wall_s,
+                    "claims": [
+                        {
+                            "number": c.number,
+                            "claim": c.text,
+                            "measure": c.measure,
+                            "effect": c.effect,
+                            "verdict": c.verdict,
+                            "finding": c.finding,
+                        }
+                        for c in found
+                    ],
+                }
+            )
+        )
+    else:
+        print_claims(found, out, wall_s)
+
+
+def _run(plan: ex.Plan, out: Path, emulate: bool) -> list[ex.Outcome]:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
+    backend = "emulating" if emulate else "simulating"
+    with Progress(*columns, console=Console(stderr=True), transient=False) as bar:
+        task = bar.add_task(backend, total=len(plan.settings()))
+
+        def progress(what: str, done: int) -> None:
+            bar.update(task, advance=done, description=f"{backend} {what}" if what else backend)
+
+        if emulate:
+            return ex.emulate_plan(plan, out / "logs", progress)
+        return ex.simulate_plan(plan, progress)

@@ -1,0 +1,328 @@
+"""The paper's experiments: the grid, running it (simulator or emulator), results.csv, figures.
+
+A *setting* is one cell of the grid (algorithm, selection, noise, static or
+dynamic with lambda0); it is run ``runs`` times. Repetition r of every setting
+uses seed ``seed + r``, run 0 of that seed: what the lockstep emulator does for
+that seed, so ``--emulate`` reproduces the simulated experiment run for run,
+and the settings share their random numbers (thresholds drawn at start, noise).
+
+The claims and REPORT.md are in :mod:`orchestrator.claims`; the drawing in
+:mod:`orchestrator.plots`. Imports no Zenoh unless asked to emulate.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from environment.world import WorldParams
+from orchestrator.config import RunConfig
+from orchestrator.stats import summarize
+from robot.policy import PolicyParams
+
+ALGORITHMS = ("threshold", "automata")
+SELECTIONS = ("max", "random")
+NOISES = (0.0, 0.005, 0.05, 0.2)
+LAMBDAS = (10.0, 20.0)
+LOADS = (100, 200, 300, 400)
+DECAY = 1.0
+NAMES = {"threshold": "RTM", "automata": "LA"}
+# fig4: RTM static; fig5: LA static; fig6: RTM dynamic; fig7: LA dynamic (the brief's reading)
+FIGURES = {
+    "fig4": ("threshold", False),
+    "fig5": ("automata", False),
+    "fig6": ("threshold", True),
+    "fig7": ("automata", True),
+}
+
+
+@dataclass(frozen=True, order=True)
+class Setting:
+    algorithm: str
+    selection: str
+    noise: float
+    lambda0: float = 0.0  # 0: static loads
+
+    @property
+    def mode(self) -> str:
+        return "dynamic" if self.lambda0 > 0 else "static"
+
+    @property
+    def name(self) -> str:
+        mode = f"dyn{self.lambda0:g}" if self.lambda0 > 0 else "static"
+        return f"{NAMES[self.algorithm]}-{self.selection}-n{self.noise:g}-{mode}"
+
+    def label(self) -> str:
+        mode = f"dynamic, lambda0 {self.lambda0:g}" if self.lambda0 > 0 else "static"
+        return f"{NAMES[self.algorithm]} {self.selection}, noise {self.noise:g}, {mode}"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The grid and how to run it."""
+
+    algorithms: tuple[str, ...] = ALGORITHMS
+    selections: tuple[str, ...] = SELECTIONS
+    noises: tuple[float, ...] = NOISES
+    lambdas: tuple[float, ...] = LAMBDAS  # dynamic modes; () for static only
+    static: bool = True
+    robots: int = 30
+    runs: int = 10
+    seed: int = 0
+    max_ticks: int = 10_000
+    loads: tuple[int, ...] = LOADS
+
+    def settings(self) -> list[Setting]:
+        modes = ((0.0,) if self.static else ()) + tuple(self.lambdas)
+        return [
+            Setting(a, s, n, lam)
+            for a in self.algorithms
+            for s in self.selections
+            for lam in modes
+            for n in self.noises
+        ]
+
+    def config(self, setting: Setting, repetition: int) -> RunConfig:
+        arrivals = (setting.lambda0,) if setting.lambda0 > 0 else None
+        world = WorldParams(
+            loads=self.loads,
+            noise=setting.noise,
+            arrivals=arrivals,
+            arrival_decay=DECAY,
+            max_ticks=self.max_ticks,
+        )
+        policy = PolicyParams(
+            algorithm=setting.algorithm, selection=setting.selection, n_tasks=len(self.loads)
+        )
+        return RunConfig(
+            world=world,
+            policy=policy,
+            algorithm=setting.algorithm,
+            robots=self.robots,
+            runs=1,
+            seed=self.seed + repetition,
+        )
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class Outcome:
+    """The runs of one setting: per-run measures (R,), final loads (R, K), curves (T, R, K)."""
+
+    setting: Setting
+    cleared: np.ndarray
+    makespan: np.ndarray
+    optimum: np.ndarray
+    work: np.ndarray
+    wasted: np.ndarray
+    idle: np.ndarray
+    switches: np.ndarray
+    final_loads: np.ndarray
+    curves: np.ndarray
+    robots_on: np.ndarray | None = None
+
+
+def pad(curves: Sequence[np.ndarray]) -> np.ndarray:
+    """Stack (T_r, K) curves into (T, R, K); a run's loads stay where they ended."""
+    length = max(len(c) for c in curves)
+    out = np.empty((length, len(curves), curves[0].shape[-1]))
+    for r, c in enumerate(curves):
+        out[: len(c), r], out[len(c) :, r] = c, c[-1]
+    return out
+
+
+Progress = Callable[[str, int], None]  # (what is being run, settings finished since last call)
+
+
+def simulate_plan(plan: Plan, progress: Progress | None = None) -> list[Outcome]:
+    """Every setting in the batch simulator, one batch per (algorithm, selection, mode)."""
+    from orchestrator.sim import simulate_many
+
+    settings = plan.settings()
+    batches: dict[tuple, list[Setting]] = {}
+    for s in settings:
+        batches.setdefault((s.algorithm, s.selection, s.lambda0 > 0), []).append(s)
+    found: dict[Setting, Outcome] = {}
+    for members in batches.values():
+        if progress:
+            first = members[0]
+            progress(f"{NAMES[first.algorithm]} {first.selection} {first.mode}", 0)
+        cfgs = [plan.config(s, r) for s in members for r in range(plan.runs)]
+        results = simulate_many(cfgs, keep_curves=True)
+        oracle = simulate_many([c.with_(algorithm="oracle") for c in cfgs])
+        for i, s in enumerate(members):
+            mine = slice(i * plan.runs, (i + 1) * plan.runs)
+            found[s] = _outcome(s, results[mine], oracle[mine])
+        if progress:
+            progress("", len(members))
+    return [found[s] for s in settings]
+
+
+def _outcome(setting: Setting, results, oracle) -> Outcome:
+    def col(name):
+        return np.concatenate([getattr(r, name) for r in results])
+
+    curves = pad([r.curves[:, 0] for r in results])
+    return Outcome(
+        setting=setting,
+        cleared=col("cleared"),
+        makespan=col("makespan").astype(float),
+        optimum=np.array([o.makespan[0] if o.cleared[0] else np.nan for o in oracle], float),
+        work=col("work_ticks").astype(float),
+        wasted=col("wasted_ticks").astype(float),
+        idle=col("idle_ticks").astype(float),
+        switches=col("switches_per_robot").astype(float),
+        final_loads=np.stack([r.curves[-1, 0] for r in results]),
+        curves=curves,
+    )
+
+
+def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) -> list[Outcome]:
+    """Every setting in the process emulator (lockstep), one run at a time, then its logs."""
+    from environment.emulation import Emulation
+    from orchestrator import analysis
+    from orchestrator.emulate import run_emulation
+
+    log_dir.mkdir(parents=True, exist_ok=True)
+    outcomes = []
+    for s in plan.settings():
+        runs = []
+        for r in range(plan.runs):
+            if progress:
+                progress(f"{s.label()}, run {r + 1}/{plan.runs}", 0)
+            cfg = plan.config(s, r)
+            path = log_dir / f"{s.name}-r{r}.mcap"
+            path.unlink(missing_ok=True)
+            summary = run_emulation(
+                cfg,
+                Emulation(lockstep=True),
+                run_id=f"{s.name}-r{r}",
+                host="127.0.0.1",
+                port=0,
+                spawn=cfg.robots,
+                log_path=path,
+                live=False,
+            )
+            if summary.get("error") or not path.exists():
+                raise RuntimeError(f"emulated run {s.name}-r{r} failed: {summary.get('error')}")
+            runs.append(analysis.run_measures(analysis.read_run(path)))
+        outcomes.append(_outcome_of_logs(s, runs))
+        if progress:
+            progress("", 1)
+    return outcomes
+
+
+def _outcome_of_logs(setting: Setting, runs: list[dict]) -> Outcome:
+    from orchestrator.analysis import curves
+
+    def col(key):
+        return np.array([np.nan if r[key] is None else r[key] for r in runs], dtype=float)
+
+    loads, robots = curves(runs)
+    return Outcome(
+        setting=setting,
+        cleared=np.array([r["cleared"] for r in runs]),
+        makespan=col("makespan"),
+        optimum=col("optimum"),
+        work=col("work_ticks"),
+        wasted=col("wasted_ticks"),
+        idle=col("idle_ticks"),
+        switches=col("switches_per_robot"),
+        final_loads=np.array([r["final_loads"] for r in runs]),
+        curves=loads,
+        robots_on=robots,
+    )
+
+
+# --- results.csv -----------------------------------------------------------------------------
+
+COLUMNS = tuple(
+    ["algorithm", "selection", "noise", "mode", "lambda0", "runs", "cleared"]
+    + ["makespan_mean", "makespan_std", "makespan_ci95_lo", "makespan_ci95_hi", "optimum"]
+    + ["ratio", "work", "wasted", "idle", "switches", "final_load"]
+)
+
+
+def row(o: Outcome) -> dict:
+    """One configuration's measures (means over its runs; makespan of an uncleared run:
+    the ticks it ran, a lower bound)."""
+    m = summarize(o.makespan)
+    optimum = float(np.nanmean(o.optimum)) if np.isfinite(o.optimum).any() else None
+    s = o.setting
+    return {
+        "algorithm": s.algorithm,
+        "selection": s.selection,
+        "noise": s.noise,
+        "mode": s.mode,
+        "lambda0": s.lambda0,
+        "runs": len(o.makespan),
+        "cleared": float(np.mean(o.cleared)),
+        "makespan_mean": m["mean"],
+        "makespan_std": m["std"],
+        "makespan_ci95_lo": m["ci95"][0],
+        "makespan_ci95_hi": m["ci95"][1],
+        "optimum": optimum,
+        "ratio": m["mean"] / optimum if optimum else None,
+        "work": float(np.mean(o.work)),
+        "wasted": float(np.mean(o.wasted)),
+        "idle": float(np.mean(o.idle)),
+        "switches": float(np.mean(o.switches)),
+        "final_load": float(o.final_loads.sum(axis=1).mean()),
+    }
+
+
+def write_csv(outcomes: Sequence[Outcome], path: Path) -> Path:
+    with open(path, "w", newline="") as f:
+        out = csv.DictWriter(f, fieldnames=COLUMNS)
+        out.writeheader()
+        for o in outcomes:
+            out.writerow({k: _cell(v) for k, v in row(o).items()})
+    return path
+
+
+def _cell(value):
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return "" if value is None else value
+
+
+# --- figures ---------------------------------------------------------------------------------
+
+
+def write_figures(outcomes: Sequence[Outcome], out_dir: Path, runs_label: str) -> list[Path]:
+    """fig4..fig7 (those the grid has data for): rows rule (x lambda0), columns noise."""
+    from orchestrator.plots import plot_grid
+
+    written = []
+    for name, (algorithm, dynamic) in FIGURES.items():
+        mine = [
+            o
+            for o in outcomes
+            if o.setting.algorithm == algorithm and (o.setting.lambda0 > 0) == dynamic
+        ]
+        if not mine:
+            continue
+        rows, cols, panels, notes = [], [], {}, {}
+        for o in sorted(mine, key=lambda o: (o.setting.selection, o.setting.lambda0)):
+            s = o.setting
+            rlabel = s.selection + (f"\nλ0 = {s.lambda0:g}" if dynamic else "")
+            clabel = f"noise {s.noise:g}"
+            rows += [rlabel] if rlabel not in rows else []
+            cols += [clabel] if clabel not in cols else []
+            panels[(rlabel, clabel)] = o.curves
+            m = summarize(o.makespan)
+            notes[(rlabel, clabel)] = f"makespan {m['mean']:.0f} ± {m['std']:.0f}" + (
+                "" if o.cleared.all() else f"\n{int((~o.cleared).sum())} not cleared"
+            )
+        cols.sort(key=lambda c: float(c.split()[-1]))
+        kind = "dynamic Poisson arrivals (alpha 1)" if dynamic else "static loads"
+        title = f"{name}: {NAMES[algorithm]} ({algorithm}), {kind}, {runs_label}"
+        written.append(plot_grid(panels, rows, cols, out_dir / f"{name}.png", title, notes))
+    return written

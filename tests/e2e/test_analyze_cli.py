@@ -1,0 +1,188 @@
+"""`swarm analyze`, `compare`, `log recover` and `experiment paper`: the real commands in subprocesses."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from environment.recorder import Recorder
+from orchestrator.config import RunConfig
+
+PNG = b"\x89PNG\r\n\x1a\n"
+SMALL = ("--robots", "6", "--loads", "20,10,15,5")
+
+
+@pytest.fixture
+def logs(swarm, tmp_path):
+    """Two simulated logs per selection rule, and what `swarm sim --json` said about each."""
+    said = {}
+    for rule in ("max", "random"):
+        (tmp_path / rule).mkdir()
+        for seed in (1, 2):
+            out = tmp_path / rule / f"s{seed}.mcap"
+            done = swarm.run(
+                "sim",
+                "--runs",
+                "1",
+                "--seed",
+                str(seed),
+                "--selection",
+                rule,
+                *SMALL,
+                "--out",
+                str(out),
+                "--json",
+            )
+            assert done.returncode == 0, done.stderr
+            said[out] = json.loads(done.stdout)
+    return said
+
+
+def test_analyze_json_reproduces_the_simulator(swarm, logs):
+    paths = [p for p in logs if p.parent.name == "max"]
+    done = swarm.run("analyze", *map(str, paths), "--json")
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["n"] == 2 and len(out["runs"]) == 2
+    for run, path in zip(out["runs"], paths, strict=True):
+        sim = logs[path]
+        assert run["source"] == "simulator" and not run["torn"]
+        assert run["makespan"] == sim["makespan"]["mean"]
+        assert run["optimum"] == sim["optimum"]
+        for key in ("work_ticks", "wasted_ticks", "idle_ticks", "switches_per_robot"):
+            assert run[key] == pytest.approx(sim[key]), key
+        assert set(run["policy"]) >= {"kind", "mean", "preferred", "specialists"}
+        assert len(run["series"]["robots_on"]) == run["ticks"]
+    for key in ("makespan", "ratio", "wasted_ticks", "switches_per_robot"):
+        assert set(out["mean"][key]) >= {"mean", "ci95", "std", "n"}
+
+
+def test_analyze_prints_tables_and_draws_a_plot(swarm, logs, tmp_path):
+    done = swarm.run("analyze", str(tmp_path / "max"), "--plot", str(tmp_path / "loads.png"))
+    assert done.returncode == 0, done.stderr
+    assert "makespan" in done.stdout and "95% CI" in done.stdout
+    png = (tmp_path / "loads.png").read_bytes()
+    assert png.startswith(PNG) and len(png) > 10_000
+
+
+def test_compare_gives_differences_with_intervals(swarm, logs, tmp_path):
+    done = swarm.run("compare", str(tmp_path / "max"), str(tmp_path / "random"), "--json")
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert (out["n_a"], out["n_b"]) == (2, 2)
+    rows = {m["measure"]: m for m in out["measures"]}
+    assert rows["makespan"]["difference"] == pytest.approx(
+        rows["makespan"]["b"] - rows["makespan"]["a"]
+    )
+    assert len(rows["makespan"]["ci95"]) == 2
+    text = swarm.run("compare", str(tmp_path / "max"), str(tmp_path / "random"))
+    assert text.returncode == 0 and "B - A" in text.stdout
+
+
+def test_a_torn_log_warns_and_log_recover_fixes_it(swarm, tmp_path):
+    whole = tmp_path / "whole.mcap"
+    done = swarm.run(
+        "sim", "--runs", "1", "--robots", "20", "--loads", "200,400,600,800", "--out", str(whole)
+    )
+    assert done.returncode == 0, done.stderr
+    data = whole.read_bytes()
+    torn = tmp_path / "torn.mcap"
+    torn.write_bytes(data[: len(data) // 2])
+    done = swarm.run("analyze", str(torn), "--json")
+    assert done.returncode == 0, done.stderr
+    assert "warning" in done.stderr and "torn" in done.stderr and "Traceback" not in done.stderr
+    assert json.loads(done.stdout)["runs"][0]["torn"]
+    done = swarm.run("log", "recover", str(torn), str(tmp_path / "fixed.mcap"))
+    assert done.returncode == 0 and "recovered" in done.stdout, done.stderr
+    done = swarm.run("analyze", str(tmp_path / "fixed.mcap"), "--json")
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    assert not json.loads(done.stdout)["runs"][0]["torn"]
+    again = swarm.run("log", "recover", str(torn), str(tmp_path / "fixed.mcap"))
+    assert again.returncode == 2 and "--force" in again.stderr
+
+
+def _one_line_error(done, *words):
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("swarm: error:"), done.stderr
+    for word in words:
+        assert word in lines[0]
+
+
+def test_bad_input_is_one_line_and_exit_2(swarm, tmp_path):
+    _one_line_error(swarm.run("analyze", str(tmp_path / "missing.mcap")), "missing.mcap")
+    (tmp_path / "notes.mcap").write_text("not a log at all")
+    _one_line_error(swarm.run("analyze", str(tmp_path / "notes.mcap")), "notes.mcap", "MCAP")
+    quiet = tmp_path / "quiet.mcap"
+    with Recorder(quiet, metadata={"config": RunConfig().to_dict(), "source": "emulator"}) as log:
+        log.write("/fault", {"tick": 0, "kind": "join", "robot": 0, "detail": {}}, log_time_ns=1)
+    _one_line_error(swarm.run("analyze", str(quiet)), "quiet.mcap", "/world")
+    _one_line_error(swarm.run("compare", str(quiet), str(tmp_path / "missing.mcap")), "quiet.mcap")
+    _one_line_error(
+        swarm.run("log", "recover", str(tmp_path / "notes.mcap"), str(tmp_path / "x.mcap")),
+        "notes.mcap",
+    )
+
+
+def test_experiment_paper_writes_figures_results_and_report(swarm, tmp_path):
+    out = tmp_path / "paper"
+    done = swarm.run(
+        "experiment",
+        "paper",
+        "--runs",
+        "2",
+        "--robots",
+        "10",
+        "--max-ticks",
+        "3000",
+        "--out",
+        str(out),
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    for fig in ("fig4", "fig5", "fig6", "fig7"):
+        png = (out / f"{fig}.png").read_bytes()
+        assert png.startswith(PNG) and len(png) > 20_000, fig
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 * 2 * 4 * 3  # algorithms x rules x noises x (static, lambda0 10, 20)
+    assert {r["algorithm"] for r in rows} == {"threshold", "automata"}
+    assert {r["mode"] for r in rows} == {"static", "dynamic"}
+    assert all(r["runs"] == "2" and float(r["makespan_mean"]) > 0 for r in rows)
+    report = (out / "REPORT.md").read_text()
+    for n in (1, 2, 3, 4):
+        assert f"### Claim {n}:" in report
+    assert "| # | the paper's claim |" in report and "supported" in report
+
+
+@pytest.mark.slow
+def test_experiment_paper_emulated_equals_simulated(swarm, tmp_path):
+    grid = (
+        "--runs",
+        "1",
+        "--robots",
+        "3",
+        "--algorithms",
+        "threshold",
+        "--selections",
+        "max",
+        "--noises",
+        "0.05",
+        "--lambdas",
+        "",
+        "--max-ticks",
+        "2000",
+    )
+    sim = swarm.run("experiment", "paper", *grid, "--out", str(tmp_path / "sim"))
+    emu = swarm.run(
+        "experiment", "paper", *grid, "--emulate", "--out", str(tmp_path / "emu"), timeout=120
+    )
+    assert sim.returncode == 0 and emu.returncode == 0, emu.stderr
+    assert list((tmp_path / "emu" / "logs").glob("*.mcap"))
+    # lockstep with no faults is the simulator, run for run (repetition r: seed + r, run 0)
+    assert (tmp_path / "emu" / "results.csv").read_text() == (
+        tmp_path / "sim" / "results.csv"
+    ).read_text()
+    assert not swarm.leftovers()
