@@ -37,6 +37,7 @@ MEASURES = (
     ("idle_ticks", "idle (robot-ticks)", None),
     ("switches_per_robot", "switches per robot", True),
 )
+COUNTED = ("in_time", "late")  # the choices that were work for a tick
 EMULATED_MEASURES = (
     ("lost", "messages lost", True),
     ("delayed", "messages delayed", True),
@@ -44,8 +45,6 @@ EMULATED_MEASURES = (
     ("staleness_ticks", "staleness (ticks)", True),
     ("delay_ms", "injected delay per choice (ms)", True),
 )
-_STATUSES = ("in_time", "late", "dropped", "lost")
-_COUNTS = ("made", "sent", *_STATUSES, "lost_obs", "lost_choices", "delayed", "rejected", "crashed")
 
 
 @dataclass
@@ -228,7 +227,7 @@ def clearing(cfg: RunConfig, ticks: np.ndarray, loads: np.ndarray) -> tuple[bool
 
 def counted(choices: list[tuple[int, int, str, int]]) -> list[tuple[int, int]]:
     """(counted tick, task) of the choices that counted for a tick, in tick order."""
-    return sorted((c[3], c[1]) for c in choices if c[2] in ("in_time", "late"))
+    return sorted((c[3], c[1]) for c in choices if c[2] in COUNTED)
 
 
 def switches(tasks: Iterable[int]) -> int:
@@ -280,77 +279,6 @@ def policy_summary(run: RunLog) -> dict:
     }
 
 
-def message_counts(run: RunLog) -> dict:
-    """Per robot and in total: choices made, how they counted, messages lost, delayed, rejected.
-
-    ``sent`` = choices that went on the wire (made - lost before sending);
-    ``lost`` = lost observations + lost choices (/fault loss events).
-    """
-    per: dict[int, dict] = {}
-
-    def row(robot: int) -> dict:
-        return per.setdefault(robot, dict.fromkeys(_COUNTS, 0))
-
-    for robot, choices in run.choices.items():
-        r = row(robot)
-        for c in choices:
-            r[c[2]] += 1
-        r["made"] = len(choices)
-    for f in run.faults:
-        kind, robot, detail = f.get("kind"), f.get("robot"), f.get("detail") or {}
-        if robot is None or kind not in ("loss", "delay", "rejected", "crash"):
-            continue
-        r = row(int(robot))
-        if kind == "loss":
-            r["lost_obs" if detail.get("message") == "obs" else "lost_choices"] += 1
-        elif kind == "crash":
-            r["crashed"] = 1
-        else:
-            r["delayed" if kind == "delay" else "rejected"] += 1
-    for r in per.values():
-        r["lost_choices"] = max(r["lost_choices"], r.pop("lost"))  # /fault events, or the records
-        r["lost"] = r["lost_obs"] + r["lost_choices"]
-        r["sent"] = r["made"] - r["lost_choices"]
-    total = {k: sum(r[k] for r in per.values()) for k in _COUNTS}
-    return {"per_robot": {str(k): v for k, v in sorted(per.items())}, "total": total}
-
-
-def staleness(run: RunLog) -> dict:
-    """How old each robot's observation was when its choice counted.
-
-    ``ticks``: counted tick - the tick decided on (0 in time, 1 late);
-    ``delay_ms``: the injected delays of that decision (obs + choice, /fault delay).
-    """
-    delays: dict[tuple[int, int], float] = {}
-    for f in run.faults:
-        if f.get("kind") == "delay" and f.get("robot") is not None:
-            d = f.get("detail") or {}
-            key = (int(f["robot"]), int(d.get("decided_tick", f["tick"])))
-            delays[key] = delays.get(key, 0.0) + float(d.get("delay_ms", 0.0))
-    ages, waits, per = [], [], {}
-    for robot, choices in sorted(run.choices.items()):
-        mine = [
-            (c[3] - c[0], delays.get((robot, c[0]), 0.0))
-            for c in choices
-            if c[2] in ("in_time", "late")
-        ]
-        if mine:
-            a, d = zip(*mine, strict=True)
-            ages += a
-            waits += d
-            per[str(robot)] = {"ticks_mean": float(np.mean(a)), "delay_ms_mean": float(np.mean(d))}
-    if not ages:
-        return {"ticks_mean": None, "ticks_max": None, "delay_ms_mean": None, "per_robot": {}}
-    return {
-        "ticks_mean": float(np.mean(ages)),
-        "ticks_max": int(max(ages)),
-        "late_fraction": float(np.mean(np.asarray(ages) > 0)),
-        "delay_ms_mean": float(np.mean(waits)),
-        "delay_ms_max": float(max(waits)),
-        "per_robot": per,
-    }
-
-
 @lru_cache(maxsize=256)
 def oracle_makespan(cfg: RunConfig) -> float | None:
     """The oracle's makespan for this configuration and seed (run 0: the same arrivals)."""
@@ -394,6 +322,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
         "policy": policy_summary(run),
     }
     if run.emulated:
+        from orchestrator.delivery import message_counts, staleness
+
         msgs, stale = message_counts(run), staleness(run)
         out["messages"], out["staleness"] = msgs, stale
         total = msgs["total"]

@@ -1,5 +1,4 @@
-"""The paper's four claims (MODEL.md, "What the paper claims") tested on an experiment's outcomes,
-and REPORT.md.
+"""The paper's four claims (MODEL.md, "What the paper claims") tested on an experiment's outcomes.
 
 Each claim is measured as effect sizes on makespans with 95% Welch intervals
 (orchestrator.stats.contrast) and given a verdict from what the data say,
@@ -13,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orchestrator.experiment import NAMES, Outcome, Setting, row
+from orchestrator.experiment import NAMES, Outcome, Setting
 from orchestrator.stats import contrast, proportion
 
 CLAIMS = {
@@ -151,7 +150,7 @@ def noise_on_rtm(by: dict[Setting, Outcome]) -> Claim:
 
 def la_vs_rtm(by: dict[Setting, Outcome]) -> Claim:
     """Claim 2: (LA increase with noise) - (RTM increase with noise), per rule, mode, noise."""
-    terms, rows, more, less, widths = [], [], 0, 0, {}
+    terms, rows, more, less, widths, changes = [], [], 0, 0, {}, []
     for s, la in sorted(by.items()):
         if s.algorithm != "automata" or s.noise == 0:
             continue
@@ -166,6 +165,7 @@ def la_vs_rtm(by: dict[Setting, Outcome]) -> Claim:
         more, less = more + _sig(c, 1), less + _sig(c, -1)
         la_rel = la.makespan.mean() / la0.makespan.mean() - 1
         rtm_rel = rtm.makespan.mean() / rtm0.makespan.mean() - 1
+        changes.append((la_rel, rtm_rel))
         rows.append(
             (
                 s.selection,
@@ -190,7 +190,9 @@ def la_vs_rtm(by: dict[Setting, Outcome]) -> Claim:
         f"On average over {n} comparisons, noise added {pooled['estimate']:+.1f} ticks more to "
         f"LA's makespan than to RTM's ({_ci(pooled)}). Individually, LA was significantly more "
         f"affected in {more}, RTM in {less}, and the difference was within the run-to-run "
-        f"spread in {n - more - less}."
+        f"spread in {n - more - less}. Relative to noise 0, LA's mean makespan changed by "
+        f"{min(c[0] for c in changes):+.1%} to {max(c[0] for c in changes):+.1%}, RTM's by "
+        f"{min(c[1] for c in changes):+.1%} to {max(c[1] for c in changes):+.1%}."
     )
     finding += _resolution(widths)
     return Claim(
@@ -327,104 +329,3 @@ def _word(c: dict, positive: str, negative: str) -> str:
 def evaluate(outcomes: Sequence[Outcome], max_ticks: int) -> list[Claim]:
     by = {o.setting: o for o in outcomes}
     return [noise_on_rtm(by), la_vs_rtm(by), max_vs_random(by), dynamic_clears(by, max_ticks)]
-
-
-# --- REPORT.md -------------------------------------------------------------------------------
-
-
-def _table(columns: Sequence[str], rows: Sequence[Sequence]) -> str:
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def claims_table(claims: Sequence[Claim]) -> str:
-    return _table(
-        ("#", "the paper's claim", "measure", "effect [95% CI]", "verdict"),
-        [(c.number, c.text, c.measure, c.effect, f"**{c.verdict}**") for c in claims],
-    )
-
-
-def _fmt(x, digits=1) -> str:
-    if x is None:
-        return "-"
-    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
-
-
-def report(outcomes: Sequence[Outcome], claims: Sequence[Claim], header: dict, figures) -> str:
-    """REPORT.md: the run, the claims table, each claim's evidence, every configuration, figures."""
-    uncleared = sum(int((~o.cleared).sum()) for o in outcomes)
-    total = sum(o.cleared.size for o in outcomes)
-    parts = [
-        "# The paper's experiments, reproduced",
-        "",
-        f"Command: `{header['command']}`  ",
-        f"Backend: {header['backend']}; {header['robots']} robots; loads {header['loads']}; "
-        f"{header['runs']} runs per configuration (seeds {header['seed']}..{header['seed'] + header['runs'] - 1}, "
-        f"shared by every configuration); max {header['max_ticks']} ticks; "
-        f"{len(outcomes)} configurations; wall time {header['wall_s']:.1f} s.",
-        "",
-        "Makespan: ticks until all load is done and no arrival can come. Effects are differences "
-        "of mean makespans with 95% Welch (Satterthwaite) intervals; 'significant' means the "
-        "interval excludes 0. Dynamic mode: Poisson arrivals with lambda(t) = max(0, lambda0 - t) "
-        "per task on top of the same initial loads. Every configuration uses the same seeds, so "
-        "its runs are paired with the other configurations' (common random numbers); the Welch "
-        "intervals ignore that pairing and are, if anything, conservative.",
-        "",
-    ]
-    if uncleared:
-        parts += [
-            f"**{uncleared} of {total} runs did not clear within {header['max_ticks']} ticks**; their "
-            "makespan counts as the ticks run (a lower bound), so effects involving them are "
-            "understated. Raise `--max-ticks` to see them finish.",
-            "",
-        ]
-    parts += ["## The claims", "", claims_table(claims), ""]
-    for c in claims:
-        parts += [f"### Claim {c.number}: {c.text}", "", f"**{c.verdict}.** {c.finding}", ""]
-        if c.rows:
-            parts += [_table(c.columns, c.rows), ""]
-    cols = (
-        "algorithm",
-        "rule",
-        "noise",
-        "mode",
-        "runs",
-        "cleared",
-        "makespan mean ± std",
-        "95% CI",
-        "optimum",
-        "ratio",
-        "work",
-        "wasted",
-        "idle",
-        "switches/robot",
-    )
-    rows = []
-    for o in outcomes:
-        r = row(o)
-        mode = "static" if r["mode"] == "static" else f"dyn {r['lambda0']:g}"
-        rows.append(
-            (
-                NAMES[r["algorithm"]],
-                r["selection"],
-                f"{r['noise']:g}",
-                mode,
-                r["runs"],
-                f"{r['cleared']:.0%}",
-                f"{r['makespan_mean']:.1f} ± {r['makespan_std']:.1f}",
-                f"[{r['makespan_ci95_lo']:.1f}, {r['makespan_ci95_hi']:.1f}]",
-                _fmt(r["optimum"]),
-                _fmt(r["ratio"], 2),
-                f"{r['work']:.0f}",
-                f"{r['wasted']:.0f}",
-                f"{r['idle']:.0f}",
-                f"{r['switches']:.2f}",
-            )
-        )
-    parts += ["## Every configuration", "", "(also in `results.csv`)", "", _table(cols, rows), ""]
-    if figures:
-        parts += ["## Figures", ""]
-        parts += [f"![{p.stem}]({p.name})" for p in figures]
-        parts += [""]
-    return "\n".join(parts)

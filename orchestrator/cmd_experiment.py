@@ -93,6 +93,7 @@ def paper(
             f"cannot create {out}: {err.strerror}", param_hint="'--out'"
         ) from None
     from orchestrator import claims as cl
+    from orchestrator.paper_report import report
     from orchestrator.report_analysis import print_claims
 
     started = time.perf_counter()
@@ -116,7 +117,7 @@ def paper(
         "max_ticks": max_ticks,
         "wall_s": wall_s,
     }
-    (out / "REPORT.md").write_text(cl.report(outcomes, found, header, figures))
+    (out / "REPORT.md").write_text(report(outcomes, found, header, figures))
     (out / "plan.json").write_text(json.dumps(plan.to_dict(), indent=2))
     if json_out:
         print(

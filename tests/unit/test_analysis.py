@@ -11,7 +11,7 @@ import pytest
 
 from environment.recorder import Recorder
 from environment.world import WorldParams
-from orchestrator import analysis
+from orchestrator import analysis, delivery
 from orchestrator.config import RunConfig
 from orchestrator.logread import LogError, TornLogWarning, iter_messages, recover
 from orchestrator.sim import simulate
@@ -289,7 +289,7 @@ def test_message_counts_and_staleness_of_an_emulated_run():
             _msg("/fault", {"tick": 3, "kind": "crash", "robot": 1, "detail": {"injected": True}}),
         ],
     )
-    counts = analysis.message_counts(run)
+    counts = delivery.message_counts(run)
     r0, r1 = counts["per_robot"]["0"], counts["per_robot"]["1"]
     assert (r0["made"], r0["sent"], r0["in_time"], r0["late"], r0["dropped"]) == (3, 3, 1, 1, 1)
     assert (r0["delayed"], r0["rejected"], r0["lost"]) == (2, 1, 0)
@@ -301,7 +301,7 @@ def test_message_counts_and_staleness_of_an_emulated_run():
         1,
     )
     assert counts["total"]["lost"] == 2 and counts["total"]["delayed"] == 2
-    stale = analysis.staleness(run)
+    stale = delivery.staleness(run)
     # robot 0's counted choices: tick 0 in time (age 0, no delay), tick 1 late (age 1, 3 + 5 ms)
     assert stale["ticks_mean"] == 0.5 and stale["ticks_max"] == 1
     assert stale["delay_ms_mean"] == 4.0 and stale["late_fraction"] == 0.5
