@@ -30,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--spec", required=True, help="JSON file: {config, emulation, metadata}")
     parser.add_argument("--log", required=True, help="the MCAP file to write")
     args = parser.parse_args(argv)
+    # explicit, so that SIGINT works even when started with it ignored (a shell's background job)
+    signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         with open(args.spec) as f:

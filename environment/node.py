@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import json
+import signal
 import socket
 import sys
 import time
@@ -398,16 +399,20 @@ class EnvironmentNode:
                 self._fault("crash", robot, injected=True)
 
     def run(self) -> dict:
-        self.wait_for_robots()
+        """Wait for the robots, tick until cleared, ``max_ticks`` or an interrupt; the summary."""
         started = time.perf_counter()
-        first_tick_ns = self._now()
+        first_tick_ns = None
         cleared = interrupted = False
         try:
+            self.wait_for_robots()
+            started, first_tick_ns = time.perf_counter(), self._now()
             while self.tick + 1 < self.world.max_ticks and not cleared:
                 cleared = self.step()
         except KeyboardInterrupt:
             interrupted = True  # Ctrl-C or SIGTERM: end the run here, keep the log whole
         finally:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second one must not cut this short
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             wall = time.perf_counter() - started
             summary = self.summary(cleared, wall, first_tick_ns)
             summary["interrupted"] = interrupted

@@ -7,6 +7,7 @@ choice) print one line naming the option and exit 2, with no traceback.
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import typer
@@ -47,6 +48,8 @@ _register()
 
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: run the app, print usage errors on one line."""
+    # Ctrl-C / SIGINT stops a run cleanly even when started with SIGINT ignored (a background job)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         result = app(args=argv, standalone_mode=False, prog_name="swarm")
     except click_errors.UsageError as err:

@@ -72,7 +72,10 @@ def run_emulation(
     interrupted = False
     try:
         fleet.start(range(spawn))
-        watcher = _watch(env, connect, run_id, cfg, live)
+        from orchestrator.live import Watcher
+
+        watcher = Watcher(connect, run_id, hub_alive=lambda: env.poll() is None)
+        _watch(env, watcher, run_id, cfg, live)
     except bus.BusError:
         pass  # the environment died before its hub was up: its own error says why
     except KeyboardInterrupt:
@@ -92,32 +95,29 @@ def run_emulation(
     summary["environment_exit_code"] = code
     summary["log"] = str(log_path)
     summary["startup_s"] = (
-        (summary["first_tick_ns"] - started_ns) / 1e9 if "first_tick_ns" in summary else None
+        (summary["first_tick_ns"] - started_ns) / 1e9 if summary.get("first_tick_ns") else None
     )
     summary.update(_optimum(cfg, summary))
     return summary
 
 
-def _watch(env: EnvironmentProcess, connect: str, run_id: str, cfg: RunConfig, live: bool):
-    from orchestrator.live import Watcher, render
-
-    watcher = Watcher(connect, run_id, hub_alive=lambda: env.poll() is None)
+def _watch(env: EnvironmentProcess, watcher, run_id: str, cfg: RunConfig, live: bool) -> None:
+    """Until the environment exits: nothing, or a live view of the latest world and status."""
     if not live:
         while env.poll() is None:
             time.sleep(0.1)
-        return watcher
+        return
     from rich.live import Live
 
+    from orchestrator.live import render
+
     initial = list(cfg.world.loads)
-    with Live(
-        render(run_id, None, None, 0.0, initial), refresh_per_second=8, transient=False
-    ) as view:
+    with Live(render(run_id, None, None, 0.0, initial), refresh_per_second=8) as view:
         while env.poll() is None:
             status, world = watcher.get("status"), watcher.get("world")
             rate = watcher.tick_rate(status["tick"]) if status else 0.0
             view.update(render(run_id, world, status, rate, initial))
             time.sleep(0.125)
-    return watcher
 
 
 def _optimum(cfg: RunConfig, summary: dict) -> dict:

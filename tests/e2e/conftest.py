@@ -83,10 +83,9 @@ class Swarm:
         while proc.poll() is None:
             self.seen |= _descendants(proc.pid)
             if time.monotonic() > deadline:
+                stderr = _read(proc.files[1])
                 self.kill_all()
-                pytest.fail(
-                    f"{' '.join(proc.args)} timed out after {timeout} s\n{_read(proc.files[1])[-3000:]}"
-                )
+                pytest.fail(f"{' '.join(proc.args)} timed out after {timeout} s\n{stderr[-3000:]}")
             time.sleep(0.05)
         return subprocess.CompletedProcess(
             proc.args, proc.returncode, _read(proc.files[0]), _read(proc.files[1])

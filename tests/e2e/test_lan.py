@@ -37,7 +37,20 @@ def two_hosts():
             _ip("netns", "add", ns)
             made.append(ns)
             _ip("-n", ns, "link", "set", "lo", "up")
-        _ip("link", "add", f"vh{tag}", "netns", hub, "type", "veth", "peer", "name", f"vr{tag}", "netns", robots)
+        _ip(
+            "link",
+            "add",
+            f"vh{tag}",
+            "netns",
+            hub,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            f"vr{tag}",
+            "netns",
+            robots,
+        )
         _ip("-n", hub, "addr", "add", f"{HUB_ADDR}/30", "dev", f"vh{tag}")
         _ip("-n", robots, "addr", "add", f"{ROBOT_ADDR}/30", "dev", f"vr{tag}")
         _ip("-n", hub, "link", "set", f"vh{tag}", "up")
@@ -45,7 +58,9 @@ def two_hosts():
         yield hub, robots
     finally:
         for ns in made:
-            pids = subprocess.run(["ip", "netns", "pids", ns], capture_output=True, text=True).stdout.split()
+            pids = subprocess.run(
+                ["ip", "netns", "pids", ns], capture_output=True, text=True
+            ).stdout.split()
             for pid in pids:
                 subprocess.run(["kill", "-9", pid], capture_output=True)
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
@@ -54,18 +69,47 @@ def two_hosts():
 def test_robots_on_another_host_join_over_tcp(swarm, tmp_path, two_hosts):
     hub, robots = two_hosts
     logs = tmp_path / "logs"
-    up = swarm.start("up", "--robots", "6", "--spawn", "2", "--listen", f"{HUB_ADDR}:7447", "--run-id", "lan",
-                     "--log-dir", str(logs), "--quiet", "--json", "--lockstep", "--loads", "20,20,20,20",
-                     "--join-timeout-s", "60", netns=hub)
-    remote = swarm.start("robot", "--connect", f"tcp/{HUB_ADDR}:7447", "--run-id", "lan", "--ids", "2-5",
-                         netns=robots)
+    up = swarm.start(
+        "up",
+        "--robots",
+        "6",
+        "--spawn",
+        "2",
+        "--listen",
+        f"{HUB_ADDR}:7447",
+        "--run-id",
+        "lan",
+        "--log-dir",
+        str(logs),
+        "--quiet",
+        "--json",
+        "--lockstep",
+        "--loads",
+        "20,20,20,20",
+        "--join-timeout-s",
+        "60",
+        netns=hub,
+    )
+    remote = swarm.start(
+        "robot",
+        "--connect",
+        f"tcp/{HUB_ADDR}:7447",
+        "--run-id",
+        "lan",
+        "--ids",
+        "2-5",
+        netns=robots,
+    )
     done = swarm.wait(up, timeout=120)
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert summary["cleared"] and summary["joins"] == 6 and summary["rejected"] == 0
     robots_done = swarm.wait(remote, timeout=30)
     assert robots_done.returncode == 0, robots_done.stderr[-2000:]
-    joins = [m.data for m in iter_messages(logs / "lan.mcap", topics="/fault") if m.data["kind"] == "join"]
+    joins = [
+        m.data
+        for m in iter_messages(logs / "lan.mcap", topics="/fault")
+        if m.data["kind"] == "join"
+    ]
     assert sorted(j["robot"] for j in joins) == list(range(6))
     assert not swarm.leftovers()
-

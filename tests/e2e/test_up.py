@@ -6,6 +6,7 @@ import collections
 import os
 import signal
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -13,8 +14,9 @@ import pytest
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
 from orchestrator.conformance import trace_differences
-from orchestrator.logread import iter_messages, read_metadata
+from orchestrator.logread import TornLogWarning, iter_messages, read_metadata
 from robot.policy import PolicyParams
+from tests.e2e.conftest import _descendants
 
 pytestmark = pytest.mark.slow
 
@@ -192,10 +194,11 @@ def test_ctrl_c_stops_cleanly_and_leaves_a_readable_log(swarm, tmp_path):
     deadline = time.monotonic() + 60
     path = tmp_path / "logs" / "stopped.mcap"
     while time.monotonic() < deadline:
-        swarm.seen |= __import__("tests.e2e.conftest", fromlist=["_descendants"])._descendants(
-            proc.pid
-        )
-        if path.exists() and sum(1 for m in iter_messages(path, topics=["/world"])) >= 10:
+        swarm.seen |= _descendants(proc.pid)
+        with warnings.catch_warnings():  # the log is being written: torn, as it should be
+            warnings.simplefilter("ignore", TornLogWarning)
+            ticks = sum(1 for _ in iter_messages(path, topics=["/world"])) if path.exists() else 0
+        if ticks >= 10:
             break
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
