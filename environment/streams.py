@@ -67,14 +67,14 @@ def _u64(value) -> np.ndarray:
     return np.asarray(value, dtype=np.int64).astype(np.uint64)
 
 
-def stream_key(seed: int, run, purpose: Purpose, robot=0, task=0) -> np.ndarray:
+def stream_key(seed: int, run, purpose: Purpose, robot=0, task=0, out=None) -> np.ndarray:
     """Fold the fixed coordinates of a stream into one uint64 per element.
 
     ``run``, ``robot`` and ``task`` broadcast against each other, so
     ``stream_key(s, 0, P, robot=ids[:, None], task=np.arange(K))`` is a
-    ``(n_robots, K)`` key.
+    ``(n_robots, K)`` key. ``out``: a uint64 array of the broadcast shape to fill.
     """
-    return fold_task(fold_robot(seed, run, purpose, robot), task)
+    return fold_task(fold_robot(seed, run, purpose, robot), task, out)
 
 
 def fold_robot(seed: int, run, purpose: Purpose, robot=0) -> np.ndarray:
@@ -86,9 +86,11 @@ def fold_robot(seed: int, run, purpose: Purpose, robot=0) -> np.ndarray:
         return _mix_inplace(np.bitwise_xor(h, _u64(robot) + _GOLDEN))
 
 
-def fold_task(partial: np.ndarray, task=0) -> np.ndarray:
+def fold_task(partial: np.ndarray, task=0, out=None) -> np.ndarray:
     """The last fold of :func:`stream_key`: ``fold_task(fold_robot(s, r, p, i), j)`` is its key."""
     with np.errstate(over="ignore"):
+        if out is not None:
+            return _mix_inplace(np.bitwise_xor(partial, _u64(task) * _GOLDEN + _GOLDEN, out=out))
         h = np.bitwise_xor(partial, _u64(task) * _GOLDEN + _GOLDEN, dtype=np.uint64)
         return np.ascontiguousarray(_mix_inplace(np.asarray(h)))
 
@@ -145,18 +147,22 @@ MAX_RADIUS = math.sqrt(2.0 * (_LOG_RADIUS_SPAN - math.log(0.5)))
 """The largest ``|z|`` :func:`normal_pair` can return, per unit of ``scale`` (about 7.54)."""
 
 
-def _polar(key: np.ndarray, tick, scale) -> tuple[np.ndarray, np.ndarray]:
-    """Box-Muller's radius ``scale * sqrt(-2 ln u1)`` (float64) and angle ``2 pi u2`` (float32)."""
+def polar(key: np.ndarray, tick, scale=1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Box-Muller's radius ``scale * sqrt(-2 ln u1)`` (float64) and angle ``2 pi u2`` (float32).
+
+    ``radius * cos(angle)`` and ``radius * sin(angle)`` are two independent
+    N(0, ``scale``**2) (:func:`normal_pair`); ``scale`` broadcasts against ``key``.
+    """
     b = bits(key, tick)
-    radius = np.bitwise_and(b, _RADIUS_MASK).view(np.int64).astype(np.float64)
-    radius += 0.5  # u1 = (radius + 0.5) / 2**40 in (0, 1): the log is finite
+    angle = np.right_shift(b, _S_ANGLE).view(np.int64).astype(np.float32)  # < 2**24: exact
+    angle *= _ANGLE_STEP
+    np.bitwise_and(b, _RADIUS_MASK, out=b)
+    radius = b.view(np.int64).astype(np.float64)
+    radius += 0.5  # u1 = (bits + 0.5) / 2**40 in (0, 1): the log is finite
     np.log(radius, out=radius)
     np.subtract(_LOG_RADIUS_SPAN, radius, out=radius)  # -ln u1 >= 0
     radius *= 2.0 * np.square(scale)
     np.sqrt(radius, out=radius)
-    np.right_shift(b, _S_ANGLE, out=b)
-    angle = b.view(np.int64).astype(np.float32)  # < 2**24: exact
-    angle *= _ANGLE_STEP
     return radius, angle
 
 
@@ -166,13 +172,13 @@ def normal_pair(key: np.ndarray, tick, scale=1.0) -> tuple[np.ndarray, np.ndarra
     Box-Muller's cosine and sine of one draw. ``scale`` broadcasts against ``key``
     (a per-row noise level, say); ``scale = 0`` gives zeros.
     """
-    radius, angle = _polar(key, tick, scale)
+    radius, angle = polar(key, tick, scale)
     return radius * np.cos(angle), radius * np.sin(angle)
 
 
 def normal(key: np.ndarray, tick) -> np.ndarray:
     """N(0, 1) per element of ``key`` at ``tick`` (the cosine half of :func:`normal_pair`)."""
-    radius, angle = _polar(key, tick, 1.0)
+    radius, angle = polar(key, tick, 1.0)
     return radius * np.cos(angle)
 
 

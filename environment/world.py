@@ -110,13 +110,15 @@ def observe(loads: np.ndarray, noise, key: np.ndarray, tick: int) -> np.ndarray:
         out[...] = true[..., None, :]
         return out
     half = (n_tasks + 1) // 2
-    lower, upper = streams.normal_pair(key[..., :half], tick, noise[..., None, None])
-    clamp = float(noise.max()) * streams.MAX_RADIUS >= 0.999  # else 1 + S > 0 always
-    for s, tasks in ((lower, slice(0, half)), (upper[..., : n_tasks - half], slice(half, None))):
-        s += 1.0
-        if clamp:
-            np.maximum(s, 0.0, out=s)
-        np.multiply(s, true[..., None, tasks], out=out[..., tasks])
+    radius, angle = streams.polar(key[..., :half], tick, noise[..., None, None])
+    np.multiply(radius, np.cos(angle), out=out[..., :half])
+    np.multiply(
+        radius[..., : n_tasks - half], np.sin(angle[..., : n_tasks - half]), out=out[..., half:]
+    )
+    out += 1.0
+    if float(noise.max()) * streams.MAX_RADIUS >= 0.999:  # else 1 + S > 0 always
+        np.maximum(out, 0.0, out=out)
+    out *= true[..., None, :]
     return out
 
 

@@ -19,7 +19,11 @@ threads or the batching (tests/unit/test_sim_fast.py).
 from __future__ import annotations
 
 import itertools
+import mmap
 import os
+import signal
+import threading
+import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -33,7 +37,7 @@ from robot import policy as core
 
 CHUNK_CELLS = 1 << 16  # robots x tasks per chunk: a tick's temporaries stay in L2
 PARALLEL_CELLS = 1 << 18  # below this, a second thread costs more than it gains
-THREADS = min(2, os.cpu_count() or 1)
+WORKERS = min(2, os.cpu_count() or 1)
 NEVER = np.iinfo(np.int64).max  # the last arrival tick of arrivals that never end
 COMPACT_FRACTION = 0.25  # drop cleared runs once they are this share of a chunk
 
@@ -97,9 +101,8 @@ class Keys:
                 (noise, Purpose.NOISE, half),
             ):
                 if key is not None:
-                    key[:n, rows] = streams.stream_key(
-                        seed, run[:, None], purpose, robot=ids, task=tasks[:n, None, None]
-                    )
+                    task = tasks[:n, None, None]
+                    streams.stream_key(seed, run[:, None], purpose, ids, task, out=key[:n, rows])
             at += len(run)
         segment_keys = [
             (
@@ -129,7 +132,7 @@ class Keys:
 class _Runs:
     """Per-run parameters and results of a batch of configurations that share N, K and policy."""
 
-    def __init__(self, cfgs: Sequence[RunConfig]) -> None:
+    def __init__(self, cfgs: Sequence[RunConfig], shared: bool = False) -> None:
         first = cfgs[0]
         self.cfgs, self.policy, self.algorithm = list(cfgs), first.policy, first.algorithm
         self.N, self.K = first.robots, first.world.n_tasks
@@ -155,12 +158,14 @@ class _Runs:
         self.last_arrival = per_run([NEVER if t is None else t for t in last], np.int64)
         self.max_ticks = np.array([w.max_ticks for w in ws])
         total = int(self.offsets[-1])
-        self.cleared = np.zeros(total, dtype=bool)
-        self.makespan = per_run(self.max_ticks, np.int64)
-        self.stats = np.zeros((4, total), dtype=np.int64)  # work, wasted, idle, switches
-        self.final_state = np.empty((total, self.N, self.K))
-        self.saved_tick = np.zeros(total, dtype=np.int64)  # the tick final_state is as of
-        self.decisions = np.zeros(len(cfgs), dtype=np.int64)
+        # results, written by whichever worker steps the run: in shared memory for processes
+        self.zeros = _shared_zeros if shared else np.zeros
+        self.cleared = self.zeros(total, dtype=bool)
+        self.makespan = self.zeros(total, dtype=np.int64)
+        self.makespan[:] = per_run(self.max_ticks, np.int64)
+        self.stats = self.zeros((4, total), dtype=np.int64)  # work, wasted, idle, switches
+        self.final_state = self.zeros((total, self.N, self.K), dtype=np.float64)
+        self.saved_tick = self.zeros(total, dtype=np.int64)  # the tick final_state is as of
         self.last_tick = np.full(len(cfgs), -1)  # a group's last tick, once it has ended
 
     def segments(self, rows: np.ndarray) -> list[tuple[int, np.ndarray]]:
@@ -216,10 +221,10 @@ class _Chunk:
         feedback = None
         if runs.algorithm == "threshold":
             feedback = work.performed
-            self.state = core.learn(pol, self.state, feedback)
+            core.learn(pol, self.state, feedback, out=self.state)
         elif runs.algorithm == "automata":
             feedback = world.rewards(stimulus, choice, work.robots_on)
-            self.state = core.learn(pol, self.state, choice, feedback)
+            core.learn(pol, self.state, choice, feedback, out=self.state)
         self._tally(choice, work)
         self.loads = work.loads
         if self.logged:
@@ -238,7 +243,7 @@ class _Chunk:
         tick_stats = (busy - work.wasted, work.wasted, self.runs.N - busy)
         for row, value in zip(self.stats, tick_stats, strict=False):
             row += value * self.active
-        self.stats[3] += np.count_nonzero(switched, axis=-1) * self.active
+        self.stats[3] += np.add.reduce(switched, axis=-1, dtype=np.int64) * self.active
         idle = small < 0  # keep the last task through idle ticks: last = idle ? last : choice
         last += 1
         last *= idle
@@ -277,7 +282,7 @@ def _record(tick, arrived, n_tasks, work, stimulus, choice, feedback, state) -> 
         stimulus=None if stimulus is None else stimulus[0],
         choice=choice[0],
         feedback=np.full(n, -1) if feedback is None else feedback[0],
-        state=state[0],
+        state=state[0].copy(),  # the chunk's state is updated in place
     )
 
 
@@ -286,22 +291,25 @@ def simulate(
     *,
     keep_curves: bool = False,
     on_tick: Callable[[TickRecord], None] | None = None,
-    threads: int | None = None,
+    workers: int | None = None,
+    processes: bool | None = None,
     chunk_cells: int | None = None,
 ) -> SimResult:
     """Run ``cfg.runs`` repetitions until each clears or hits ``max_ticks``.
 
-    ``threads`` (default: up to 2 for large batches) and ``chunk_cells`` (robots x
-    tasks stepped together) change the speed only, never a result.
+    ``workers`` (default: 2 for large batches, else 1), ``processes`` (default:
+    forked worker processes where that is safe, else threads) and ``chunk_cells``
+    (robots x tasks stepped together) change the speed only, never a result.
     """
-    return _run(_Runs([cfg]), keep_curves, on_tick, threads, chunk_cells)[0]
+    return _run([cfg], keep_curves, on_tick, workers, processes, chunk_cells)[0]
 
 
 def simulate_many(
     cfgs: Sequence[RunConfig],
     *,
     keep_curves: bool = False,
-    threads: int | None = None,
+    workers: int | None = None,
+    processes: bool | None = None,
     chunk_cells: int | None = None,
 ) -> list[SimResult]:
     """``[simulate(c) for c in cfgs]``, the same results bit for bit, but faster.
@@ -316,33 +324,47 @@ def simulate_many(
         groups.setdefault(key, []).append(i)
     results: list[SimResult | None] = [None] * len(cfgs)
     for members in groups.values():
-        batch = _run(_Runs([cfgs[i] for i in members]), keep_curves, None, threads, chunk_cells)
-        for i, result in zip(members, batch, strict=True):
+        batch = [cfgs[i] for i in members]
+        for i, result in zip(
+            members, _run(batch, keep_curves, None, workers, processes, chunk_cells), strict=True
+        ):
             results[i] = result
     return results
 
 
-def _run(runs: _Runs, keep_curves, on_tick, threads, chunk_cells) -> list[SimResult]:
-    total, cells = len(runs.group), runs.N * runs.K
+def _run(cfgs, keep_curves, on_tick, workers, processes, chunk_cells) -> list[SimResult]:
+    total = sum(c.runs for c in cfgs)
+    cells = cfgs[0].robots * cfgs[0].world.n_tasks
     per_chunk = max(1, (chunk_cells or CHUNK_CELLS) // cells)
-    starts = range(0, total, per_chunk)
-    if threads is None:
-        threads = THREADS if total * cells >= PARALLEL_CELLS else 1
-    threads = max(1, min(threads, len(starts)))
+    if workers is None:
+        workers = WORKERS if total * cells >= PARALLEL_CELLS else 1
+    workers = max(1, min(workers, -(-total // per_chunk)))  # at least a chunk each
+    if processes is None:
+        processes = on_tick is None and _can_fork()
+    processes = processes and workers > 1 and on_tick is None
+    runs = _Runs(cfgs, shared=processes)
+    max_ticks = int(runs.max_ticks.max())
+    curves = runs.zeros((max_ticks, total, runs.K), dtype=np.int64) if keep_curves else None
+    if processes:
+        blocks = np.array_split(np.arange(total), workers)
+        runs.last_tick[:] = _fork(runs, blocks, per_chunk, curves)
+    else:
+        _work(runs, np.arange(total), per_chunk, workers, curves, on_tick, runs.last_tick)
+    return [_result(runs, g, curves) for g in range(len(cfgs))]
+
+
+def _work(runs: _Runs, rows, per_chunk, threads, curves, on_tick, last_tick) -> None:
+    """Step ``rows`` of the batch to the end, on ``threads`` threads; ``last_tick`` per group."""
+    starts = range(0, len(rows), per_chunk)
     with ThreadPoolExecutor(threads) if threads > 1 else _Serial() as pool:
-        chunks = list(
-            pool.map(lambda a: _Chunk(runs, np.arange(a, min(a + per_chunk, total))), starts)
-        )
-        curves = _loop(runs, chunks, pool, keep_curves, on_tick)
-    return [_result(runs, g, curves) for g in range(len(runs.cfgs))]
+        chunks = list(pool.map(lambda a: _Chunk(runs, rows[a : a + per_chunk]), starts))
+        _loop(runs, rows, chunks, pool, curves, on_tick, last_tick)
 
 
-def _loop(runs: _Runs, chunks: list[_Chunk], pool, keep_curves, on_tick) -> list | None:
-    """Step every chunk tick by tick until every configuration has ended."""
-    remaining = np.diff(runs.offsets)  # runs not cleared, per configuration
+def _loop(runs: _Runs, rows, chunks: list[_Chunk], pool, curves, on_tick, last_tick) -> None:
+    """Step every chunk tick by tick until every configuration among ``rows`` has ended."""
+    remaining = np.bincount(runs.group[rows], minlength=len(runs.cfgs))  # runs not cleared
     ended = np.zeros(len(runs.cfgs), dtype=bool)
-    loads = runs.loads0.copy() if keep_curves else None
-    curves = [] if keep_curves else None
     chunks[0].logged = on_tick is not None
     for tick in range(int(runs.max_ticks.max())):
         list(pool.map(_Chunk.step, chunks, itertools.repeat(tick)))
@@ -351,15 +373,13 @@ def _loop(runs: _Runs, chunks: list[_Chunk], pool, keep_curves, on_tick) -> list
         for ch in chunks:
             now = ch.cleared_now(tick)
             if now.any():
-                rows = ch.rows[now]
-                runs.cleared[rows], runs.makespan[rows] = True, tick + 1
-                remaining -= np.bincount(runs.group[rows], minlength=len(remaining))
-            if loads is not None:
-                loads[ch.rows] = ch.loads
-        if curves is not None:
-            curves.append(loads.copy())
+                done = ch.rows[now]
+                runs.cleared[done], runs.makespan[done] = True, tick + 1
+                remaining -= np.bincount(runs.group[done], minlength=len(remaining))
+            if curves is not None:
+                curves[tick, ch.rows] = ch.loads  # dropped runs stay at 0, their load
         ending = ~ended & ((remaining == 0) | (tick + 1 >= runs.max_ticks))
-        runs.last_tick[ending] = tick
+        last_tick[ending] = tick
         ended |= ending
         for ch in chunks:
             leaving = ended[runs.group[ch.rows]]
@@ -374,10 +394,65 @@ def _loop(runs: _Runs, chunks: list[_Chunk], pool, keep_curves, on_tick) -> list
         chunks = [ch for ch in chunks if len(ch.rows)]
         if not chunks:
             break
-    return curves
 
 
-def _result(runs: _Runs, g: int, curves: list | None) -> SimResult:
+def _fork(runs: _Runs, blocks: list[np.ndarray], per_chunk: int, curves) -> np.ndarray:
+    """Step each block of rows in its own process; results land in shared memory.
+
+    Runs are independent, so a block needs nothing from another. A block whose
+    runs have all cleared stops early; :func:`_result` replays what the group's
+    remaining ticks would still have done to those runs. Returns the groups'
+    last ticks.
+    """
+    last = _shared_zeros((len(blocks), len(runs.cfgs)), dtype=np.int64)
+    last[:] = -1
+    children, failures = [], []
+    try:
+        for w in range(1, len(blocks)):
+            read_end, write_end = os.pipe()
+            pid = os.fork()
+            if pid == 0:  # the child: step its block, report, and leave without cleanup
+                os.close(read_end)
+                status = 0
+                try:
+                    _work(runs, blocks[w], per_chunk, 1, curves, None, last[w])
+                except BaseException:
+                    os.write(write_end, traceback.format_exc().encode())
+                    status = 1
+                os._exit(status)
+            os.close(write_end)
+            children.append((pid, read_end))
+        _work(runs, blocks[0], per_chunk, 1, curves, None, last[0])
+    except BaseException:
+        for pid, _ in children:
+            os.kill(pid, signal.SIGTERM)
+        raise
+    finally:
+        for pid, read_end in children:
+            with os.fdopen(read_end, "rb") as pipe:
+                message = pipe.read().decode(errors="replace")
+            _, status = os.waitpid(pid, 0)
+            if status:
+                failures.append(message or f"exit status {status}")
+    if failures:
+        raise RuntimeError(f"a simulation worker process failed:\n{failures[0]}")
+    return last.max(axis=0)
+
+
+def _can_fork() -> bool:
+    """Forking is safe here: a POSIX fork, and no other Python thread holding locks."""
+    return hasattr(os, "fork") and threading.active_count() == 1
+
+
+def _shared_zeros(shape, dtype) -> np.ndarray:
+    """Zeros in anonymous shared memory: what a forked child writes, the parent reads."""
+    dtype = np.dtype(dtype)
+    size = int(np.prod(shape)) * dtype.itemsize
+    buffer = mmap.mmap(-1, max(size, 1))  # MAP_SHARED | MAP_ANONYMOUS: zero-filled, lazy
+    return np.frombuffer(buffer, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+
+
+def _result(runs: _Runs, g: int, curves: np.ndarray | None) -> SimResult:
     """Configuration ``g``'s results, after replaying the ticks its cleared runs skipped."""
     rows = np.arange(runs.offsets[g], runs.offsets[g + 1])
     _replay_idle_ticks(runs, rows[runs.saved_tick[rows] < runs.last_tick[g]], runs.last_tick[g])
@@ -391,7 +466,7 @@ def _result(runs: _Runs, g: int, curves: list | None) -> SimResult:
         idle_ticks=runs.stats[2, rows],
         switches_per_robot=runs.stats[3, rows] / runs.N,
         decisions=int(makespan.sum()) * runs.N,  # a run decides every tick until it clears
-        curves=None if curves is None else np.stack(curves[: runs.last_tick[g] + 1])[:, rows],
+        curves=None if curves is None else curves[: runs.last_tick[g] + 1, rows],
         final_state=runs.final_state[rows],
     )
 

@@ -11,19 +11,25 @@ def initial_probabilities(shape: tuple[int, ...], n_tasks: int) -> np.ndarray:
 
 
 def update_probabilities(
-    probabilities: np.ndarray, task: np.ndarray, reward: np.ndarray, learning_rate: float
+    probabilities: np.ndarray,
+    task: np.ndarray,
+    reward: np.ndarray,
+    learning_rate: float,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """On reward, p_i += lam (1 - p_i) for the chosen task, p_j -= lam p_j for the rest.
 
     Eqs. 5-6; on penalty (``reward == 0``) nothing changes (inaction). Rows stay
-    on the simplex: (1 - lam) + lam = 1. The result keeps the layout of ``probabilities``.
+    on the simplex: (1 - lam) + lam = 1. The result keeps the layout of
+    ``probabilities``; ``out=probabilities`` updates in place.
     """
     n_tasks = probabilities.shape[-1]
     task = np.asarray(task)
     rate = learning_rate * (np.asarray(reward, dtype=np.float64) * (task >= 0))
     keep = 1.0 - rate
     small = task.astype(np.int8 if n_tasks < 127 else np.int64, copy=False)
-    out = np.empty_like(probabilities, dtype=np.float64)
+    if out is None:
+        out = np.empty_like(probabilities, dtype=np.float64)
     for j in range(n_tasks):
         column = np.multiply(probabilities[..., j], keep, out=out[..., j])
         column += np.multiply(small == j, rate)  # rate or +0.0: as np.where(mask, rate, 0)

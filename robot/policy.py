@@ -112,14 +112,19 @@ def choose_task(
     return select_random(scores, keys.select, tick, may_idle)
 
 
-def learn(params: PolicyParams, state: np.ndarray, task: np.ndarray, reward=None) -> np.ndarray:
-    """Apply the environment's feedback. ``task``: (..., N) performed (RTM) or credited (LA)."""
+def learn(
+    params: PolicyParams, state: np.ndarray, task: np.ndarray, reward=None, out=None
+) -> np.ndarray:
+    """Apply the environment's feedback. ``task``: (..., N) performed (RTM) or credited (LA).
+
+    ``out=state`` updates the state in place (the simulator does; a pure caller need not).
+    """
     if params.algorithm == "threshold":
         return threshold.update_thresholds(
-            state, task, params.sigma, params.theta_min, params.theta_max
+            state, task, params.sigma, params.theta_min, params.theta_max, out=out
         )
     if params.algorithm == "automata":
-        return automata.update_probabilities(state, task, reward, params.learning_rate)
+        return automata.update_probabilities(state, task, reward, params.learning_rate, out=out)
     return state  # fixed: Bonabeau's fixed thresholds never learn
 
 
@@ -135,30 +140,28 @@ def select_max(scores: np.ndarray, tie_key: np.ndarray, tick: int, may_idle: boo
     best = columns[0].copy()
     for column in columns[1:]:
         np.maximum(best, column, out=best)
-    small = np.uint8 if n_tasks < 127 else np.int64
+    small = np.int8 if n_tasks < 127 else np.int64
     count = np.zeros(best.shape, dtype=small)
-    index = np.zeros(best.shape, dtype=small)  # the best task, where it is unique
-    is_best = []
+    choice = np.zeros(best.shape, dtype=small)  # the best task, where it is unique
+    hit = np.empty(best.shape, dtype=bool)
     for j, column in enumerate(columns):
-        hit = column == best
-        is_best.append(hit)
+        np.equal(column, best, out=hit)
         count += hit
         if j:
-            index += np.multiply(hit, j, dtype=small)
+            choice += np.multiply(hit, j, dtype=small)
     tied = count > 1
     positive = best > 0
     if may_idle:
         tied &= positive
-    choice = index.astype(np.int64)
     if tied.any():
         draw = streams.uniform(tie_key[tied], tick)
-        best_rows = np.stack([hit[tied] for hit in is_best], axis=-1)
-        choice[tied] = np.where(best_rows, draw, -1.0).argmax(axis=-1)
+        at_best = np.stack([column[tied] == best[tied] for column in columns], axis=-1)
+        choice[tied] = np.where(at_best, draw, -1.0).argmax(axis=-1)
     if may_idle:
         choice += 1
         choice *= positive
         choice -= 1
-    return choice
+    return choice.astype(np.int64)
 
 
 def select_random(scores: np.ndarray, key: np.ndarray, tick: int, may_idle: bool) -> np.ndarray:
@@ -176,11 +179,12 @@ def select_random(scores: np.ndarray, key: np.ndarray, tick: int, may_idle: bool
     u = streams.uniform(key, tick)
     if may_idle:
         u *= np.maximum(1.0, cumulative[-1])
-    small = np.uint8 if n_tasks < 127 else np.int64
+    small = np.int8 if n_tasks < 127 else np.int64
     choice = np.zeros(u.shape, dtype=small)
     for partial in cumulative:
         choice += partial <= u
-    choice = choice.astype(np.int64)
     if may_idle:  # past the last task: idle
-        return choice - (n_tasks + 1) * (choice >= n_tasks)
-    return np.minimum(choice, n_tasks - 1)
+        choice -= (n_tasks + 1) * (choice >= n_tasks)
+    else:
+        np.minimum(choice, n_tasks - 1, out=choice)
+    return choice.astype(np.int64)

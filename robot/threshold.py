@@ -24,20 +24,29 @@ def response(stimulus: np.ndarray, thresholds: np.ndarray, steepness: float) -> 
 
 
 def update_thresholds(
-    thresholds: np.ndarray, performed: np.ndarray, sigma: float, theta_min: float, theta_max: float
+    thresholds: np.ndarray,
+    performed: np.ndarray,
+    sigma: float,
+    theta_min: float,
+    theta_max: float,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """theta -= sigma for the task performed, += sigma for every other (eqs. 2-3), clipped.
 
     ``performed``: (..., N) task index, -1 when the robot performed nothing. The
-    result keeps the memory layout of ``thresholds``.
+    result keeps the memory layout of ``thresholds``; ``out=thresholds`` updates
+    in place.
     """
     n_tasks = thresholds.shape[-1]
     performed = np.asarray(performed)
     small = performed.astype(np.int8 if n_tasks < 127 else np.int64, copy=False)
-    out = np.empty_like(thresholds, dtype=np.float64)
+    if out is None:
+        out = np.empty_like(thresholds, dtype=np.float64)
+    hit, step = np.empty(small.shape, dtype=bool), np.empty(small.shape)
     for j in range(n_tasks):
         # sigma - 2 sigma is exactly -sigma: the step is +-sigma, as np.where would give
-        step = np.multiply(small == j, -2.0 * sigma)
+        np.equal(small, j, out=hit)
+        np.multiply(hit, -2.0 * sigma, out=step)
         step += sigma
         np.add(thresholds[..., j], step, out=out[..., j])
     return np.clip(out, theta_min, theta_max, out=out)

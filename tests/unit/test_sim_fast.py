@@ -20,6 +20,7 @@ from environment.streams import Purpose
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
 from orchestrator.sim import simulate, simulate_many, task_major
+from robot import automata, threshold
 from robot import policy as core
 from robot.policy import PolicyParams, RobotKeys
 
@@ -125,11 +126,16 @@ configs = st.builds(
 )
 
 
+parallel = st.sampled_from(
+    [dict(workers=1), dict(workers=2, processes=False), dict(workers=2, processes=True)]
+)
+
+
 @settings(max_examples=40, deadline=None)
-@given(cfg=configs, chunk_runs=st.integers(1, 8), threads=st.sampled_from([1, 2]))
-def test_the_fast_simulator_is_the_plain_loop(cfg, chunk_runs, threads):
+@given(cfg=configs, chunk_runs=st.integers(1, 8), workers=parallel)
+def test_the_fast_simulator_is_the_plain_loop(cfg, chunk_runs, workers):
     cells = chunk_runs * cfg.robots * cfg.world.n_tasks
-    result = simulate(cfg, keep_curves=True, threads=threads, chunk_cells=cells)
+    result = simulate(cfg, keep_curves=True, chunk_cells=cells, **workers)
     assert_same(result, reference(cfg))
 
 
@@ -138,9 +144,15 @@ def test_threshold_random_tail_with_early_clears_and_a_cut_off():
     cfg = config("threshold", "random", 0.05, False, 30, 12, 7, 900, loads=(100, 200, 300, 400))
     ref = reference(cfg)
     assert ref[3].any() and not ref[3].all()  # some clear, some hit max_ticks
-    for threads, runs_per_chunk in ((1, 1), (2, 3), (1, 12)):
+    for workers, processes, runs_per_chunk in (
+        (1, False, 1),
+        (2, False, 3),
+        (2, True, 2),
+        (3, True, 1),
+    ):
         cells = runs_per_chunk * cfg.robots * 4
-        assert_same(simulate(cfg, keep_curves=True, threads=threads, chunk_cells=cells), ref)
+        kw = dict(workers=workers, processes=processes, chunk_cells=cells)
+        assert_same(simulate(cfg, keep_curves=True, **kw), ref)
 
 
 def test_on_tick_records_run_zero_every_tick():
@@ -159,11 +171,12 @@ def test_on_tick_records_run_zero_every_tick():
 @given(
     cfgs=st.lists(configs, min_size=2, max_size=6),
     chunk_runs=st.integers(1, 20),
-    threads=st.sampled_from([1, 2]),
+    workers=parallel,
 )
-def test_many_configurations_in_one_batch_are_each_alone(cfgs, chunk_runs, threads):
+def test_many_configurations_in_one_batch_are_each_alone(cfgs, chunk_runs, workers):
     cfgs = [c.with_(robots=cfgs[0].robots) for c in cfgs]  # share N, so some batch together
-    together = simulate_many(cfgs, keep_curves=True, threads=threads, chunk_cells=chunk_runs * 4)
+    cells = chunk_runs * cfgs[0].robots * 4
+    together = simulate_many(cfgs, keep_curves=True, chunk_cells=cells, **workers)
     for cfg, result in zip(cfgs, together, strict=True):
         assert result.config == cfg
         assert_same(result, reference(cfg))
@@ -252,3 +265,39 @@ def test_poisson_counts_do_not_depend_on_the_neighbours_rates():
     together = streams.poisson(key, 9, lam)
     alone = streams.poisson(key[::2], 9, lam[::2])
     np.testing.assert_array_equal(together[::2], alone)
+
+
+@given(
+    sigma=st.sampled_from([1.0, 0.0, 0.37, 2.5, 1e-9]),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_the_policy_updates_are_the_textbook_formulas_bit_for_bit(sigma, seed):
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(1, 100, size=(3, 40, 4))
+    performed = rng.integers(-1, 4, size=(3, 40))
+    mask = performed[..., None] == np.arange(4)
+    want = np.clip(theta + np.where(mask, -sigma, sigma), 1.0, 100.0)
+    np.testing.assert_array_equal(
+        threshold.update_thresholds(theta, performed, sigma, 1.0, 100.0), want
+    )
+    p = rng.dirichlet(np.ones(4), size=(3, 40))
+    reward = rng.integers(0, 2, size=(3, 40)).astype(np.int8)
+    rate = (0.2 * (reward * (performed >= 0)))[..., None]
+    want = p * (1.0 - rate) + np.where(mask, rate, 0.0)
+    np.testing.assert_array_equal(automata.update_probabilities(p, performed, reward, 0.2), want)
+
+
+def test_a_failing_worker_process_is_reported(monkeypatch):
+    from orchestrator import sim
+
+    step = sim._Chunk.step
+
+    def broken(chunk, tick):
+        if chunk.rows[0] >= 2 and tick == 3:  # only the second worker's block
+            raise ValueError("boom in the child")
+        step(chunk, tick)
+
+    monkeypatch.setattr(sim._Chunk, "step", broken)
+    cfg = config("threshold", "max", 0.0, False, 3, 4, 1, 50)
+    with pytest.raises(RuntimeError, match="boom in the child"):
+        simulate(cfg, workers=2, processes=True, chunk_cells=12)
