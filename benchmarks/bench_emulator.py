@@ -8,9 +8,9 @@ emulator adds on top of this is the cost of its own work.
 
     python benchmarks/bench_emulator.py --robots 10,30,100 --ticks 300
 
-`measure_floor(robots, ticks) -> dict` holds one measurement; a
-`measure_emulator(robots, ticks)` returning the same keys can be added to
-MEASURES. The same file is the robot (`--floor-robot`), so a robot imports
+`measure_floor(robots, ticks) -> dict` and `measure_emulator(robots, ticks)`
+(the real `swarm up --lockstep`, plus its robots' memory) each hold one
+measurement, printed side by side with the emulator's fraction of the floor. The same file is the robot (`--floor-robot`), so a robot imports
 only the standard library, zenoh, msgpack and environment.bus.
 """
 
@@ -93,7 +93,138 @@ def measure_floor(
         session.close()
 
 
-MEASURES = {"floor": measure_floor}
+def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> dict:
+    """Lockstep ticks/s of the real `swarm up`, and the resident memory of its robot processes.
+
+    Runs ``swarm up --lockstep`` with loads large enough that nothing clears
+    before ``warmup + ticks`` ticks; tick times come from the /world log times,
+    the start-up time from the command's own summary (start to first tick), the
+    memory from /proc of every robot process (children of the forkserver) while
+    it runs: VmRSS, and PSS, which shares copy-on-write pages fairly.
+    """
+    import json
+    import shutil
+    import tempfile
+
+    from orchestrator.logread import iter_messages
+
+    total = warmup + ticks
+    load = robots * total
+    tmp = tempfile.mkdtemp(prefix="bench-emulator-")
+    cmd = [
+        sys.executable,
+        "-m",
+        "orchestrator.cli",
+        "up",
+        "--robots",
+        str(robots),
+        "--lockstep",
+        "--quiet",
+        "--json",
+        "--max-ticks",
+        str(total),
+        "--loads",
+        ",".join([str(load)] * 4),
+        "--log-dir",
+        tmp,
+        "--run-id",
+        "bench",
+        "--seed",
+        "1",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    memory: dict[int, tuple[float, float]] = {}
+    env_cpu_s = 0.0
+    try:
+        while proc.poll() is None:
+            env_pid, robot_pids = _emulator_processes(proc.pid)
+            for pid in robot_pids:
+                rss, pss = _memory_mb(pid)
+                if rss:
+                    memory[pid] = max(memory.get(pid, (0.0, 0.0)), (rss, pss))
+            if env_pid:
+                env_cpu_s = max(env_cpu_s, _cpu_s(env_pid))
+            time.sleep(0.2)
+        out = proc.stdout.read()
+        summary = json.loads(out.strip().splitlines()[-1])
+        times = [
+            m.log_time_ns for m in iter_messages(os.path.join(tmp, "bench.mcap"), topics="/world")
+        ]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(30)
+        shutil.rmtree(tmp, ignore_errors=True)
+    tick_s = [(b - a) / 1e9 for a, b in zip(times[warmup:], times[warmup + 1 :], strict=False)]
+    row = _summary("emulator", robots, tick_s, summary["startup_s"], env_cpu_s)
+    rss = sorted(m[0] for m in memory.values())
+    pss = sorted(m[1] for m in memory.values())
+    row["robot_rss_mb"] = rss[len(rss) // 2] if rss else float("nan")
+    row["robot_pss_mb"] = pss[len(pss) // 2] if pss else float("nan")
+    row["robots_sampled"] = len(memory)
+    return row
+
+
+def _children_of() -> dict[int, list[int]]:
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    parent = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(parent, []).append(int(entry))
+    return children
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def _emulator_processes(root: int) -> tuple[int | None, list[int]]:
+    """The environment's pid and the robots' pids below `swarm up` (pid `root`)."""
+    children = _children_of()
+    env_pid, robots = None, []
+    for child in children.get(root, []):
+        line = _cmdline(child)
+        if "-m environment" in line:
+            env_pid = child
+        elif "forkserver" in line:
+            robots.extend(children.get(child, []))
+    return env_pid, robots
+
+
+def _memory_mb(pid: int) -> tuple[float, float]:
+    rss = pss = 0.0
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    rss = int(line.split()[1]) / 1024
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    pss = int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return rss, pss
+
+
+def _cpu_s(pid: int) -> float:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+MEASURES = {"floor": measure_floor, "emulator": measure_emulator}
 
 
 def _floor_tick(observations: list, choices: bus.FifoSubscriber, tick: int) -> None:
@@ -242,13 +373,22 @@ def _die_with_parent() -> None:
 
 def _print_table(results: list[dict]) -> None:
     header = f"{'measure':<16}{'robots':>7}{'ticks/s':>10}{'p50 ms':>9}{'p99 ms':>9}"
-    print(header + f"{'startup s':>11}{'hub cpu s':>11}")
+    print(header + f"{'startup s':>11}{'hub cpu s':>11}{'robot RSS MB':>14}{'robot PSS MB':>14}")
     for row in results:
         print(
             f"{row['measure']:<16}{row['robots']:>7}{row['ticks_per_s']:>10.1f}"
             f"{row['tick_p50_ms']:>9.2f}{row['tick_p99_ms']:>9.2f}"
             f"{row['startup_s']:>11.2f}{row['hub_cpu_s']:>11.2f}"
+            f"{row.get('robot_rss_mb', float('nan')):>14.1f}{row.get('robot_pss_mb', float('nan')):>14.1f}"
         )
+    floors = {r["robots"]: r for r in results if r["measure"].startswith("floor")}
+    for row in results:
+        floor = floors.get(row["robots"])
+        if row["measure"] == "emulator" and floor:
+            ratio = row["ticks_per_s"] / floor["ticks_per_s"]
+            print(
+                f"emulator / {floor['measure']} at {row['robots']} robots: {ratio:.2f} of the floor"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -256,7 +396,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robots", default="10,30,100", help="comma-separated robot counts")
     parser.add_argument("--ticks", type=int, default=300, help="timed ticks per robot count")
     parser.add_argument("--warmup", type=int, default=WARMUP_TICKS, help="untimed ticks first")
-    parser.add_argument("--measure", default="floor", help=f"one of {', '.join(MEASURES)}")
+    parser.add_argument(
+        "--measure", default="floor,emulator", help=f"comma-separated, of {', '.join(MEASURES)}"
+    )
     parser.add_argument(
         "--robot-wait", default="timed", help="floor robots wait for obs: timed|blocking|both"
     )
@@ -273,8 +415,9 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             return 130
         return 0
-    if args.measure not in MEASURES:
-        parser.error(f"--measure must be one of {', '.join(MEASURES)}: {args.measure!r}")
+    measures = [m.strip() for m in args.measure.split(",") if m.strip()]
+    if not measures or any(m not in MEASURES for m in measures):
+        parser.error(f"--measure must be among {', '.join(MEASURES)}: {args.measure!r}")
     waits = ROBOT_WAITS if args.robot_wait == "both" else (args.robot_wait,)
     if any(wait not in ROBOT_WAITS for wait in waits):
         parser.error(f"--robot-wait must be timed|blocking|both: {args.robot_wait!r}")
@@ -287,13 +430,14 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     try:
         for robots in counts:
-            if args.measure == "floor":
-                for wait in waits:
-                    results.append(
-                        measure_floor(robots, args.ticks, warmup=args.warmup, robot_wait=wait)
-                    )
-            else:
-                results.append(MEASURES[args.measure](robots, args.ticks, warmup=args.warmup))
+            for measure in measures:
+                if measure == "floor":
+                    for wait in waits:
+                        results.append(
+                            measure_floor(robots, args.ticks, warmup=args.warmup, robot_wait=wait)
+                        )
+                else:
+                    results.append(MEASURES[measure](robots, args.ticks, warmup=args.warmup))
             print(f"# {robots} robots done", file=sys.stderr, flush=True)
     except KeyboardInterrupt:
         print("interrupted; robots stopped", file=sys.stderr)

@@ -25,6 +25,7 @@ import zenoh
 
 from environment import bus, records, streams, world
 from environment import protocol as wire
+from environment.alarm import Alarm
 from environment.emulation import Emulation, crash_victims
 from environment.recorder import Recorder
 from environment.streams import Purpose
@@ -89,9 +90,12 @@ class EnvironmentNode:
         self.events: list = []  # choices accepted while the tick is open
         self.liveliness: collections.deque = collections.deque()
         self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
+        self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
+        self.alarm = Alarm(session, self.wake_key)
+        self._records: list[tuple[str, dict, int]] = []
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
         self.alive_sub = session.liveliness().declare_subscriber(
-            f"{wire.PREFIX}/{run_id}/alive/*", self.liveliness.append, history=True
+            f"{wire.PREFIX}/{run_id}/alive/*", self._on_liveliness, history=True
         )
         self.pub_world = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "world"))
         self.pub_fault = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "fault"))
@@ -105,10 +109,19 @@ class EnvironmentNode:
     def _now(self) -> int:
         return time.time_ns()
 
+    def _record(self, topic: str, body: dict) -> None:
+        """Queue a log record; they are written while the robots think (see step)."""
+        self._records.append((topic, body, self._now()))
+
+    def _write_records(self) -> None:
+        for topic, body, t_ns in self._records:
+            self.log.write(topic, body, log_time_ns=t_ns)
+            if topic == records.FAULT:
+                self.pub_fault.put(json.dumps(body))
+        self._records.clear()
+
     def _fault(self, kind: str, robot: int | None = None, **detail) -> None:
-        body = records.fault(self.tick, kind, robot, **detail)
-        self.log.write(records.FAULT, body, log_time_ns=self._now())
-        self.pub_fault.put(json.dumps(body))
+        self._record(records.FAULT, records.fault(self.tick, kind, robot, **detail))
 
     def _send(self, robot: int, kind: str, msg: wire.Message) -> None:
         self.session.put(
@@ -145,6 +158,10 @@ class EnvironmentNode:
             **extra,
         }
         self.pub_status.put(json.dumps(body))
+
+    def _on_liveliness(self, sample) -> None:  # a Zenoh callback: queue it and wake the loop
+        self.liveliness.append(sample)
+        self.alarm.poke()
 
     # --- membership ---------------------------------------------------------------------------
 
@@ -191,6 +208,8 @@ class EnvironmentNode:
 
     def _handle(self, sample) -> None:
         key = str(sample.key_expr)
+        if key == self.wake_key:
+            return
         try:
             robot, kind = wire.parse_robot_key(key)
             cls = {"hello": wire.Hello, "choice": wire.Choice, "report": wire.Report}.get(kind)
@@ -243,27 +262,18 @@ class EnvironmentNode:
             )
 
     def _log_decision(self, robot, tick, task, state, *, in_time, **extra) -> None:
-        now = self._now()
         sent = self.sent.get(tick, {}).get(robot)
         if sent is not None:
             row, (fb_tick, fb_task, fb_reward) = sent
             fb = {"reward": fb_reward} if self.algorithm == "automata" else {"performed": fb_task}
-            self.log.write(
-                records.robot_topic(robot, "obs"),
-                records.obs(tick, row, feedback_tick=fb_tick, **fb),
-                log_time_ns=now,
-            )
+            obs = records.obs(tick, row, feedback_tick=fb_tick, **fb)
+            self._record(records.robot_topic(robot, "obs"), obs)
         if isinstance(state, list) and len(state) == self.n_tasks:
-            self.log.write(
-                records.robot_topic(robot, "state"),
-                records.state(tick, self.algorithm, state),
-                log_time_ns=now,
+            self._record(
+                records.robot_topic(robot, "state"), records.state(tick, self.algorithm, state)
             )
-        self.log.write(
-            records.robot_topic(robot, "choice"),
-            records.choice(tick, task, in_time, counted_tick=self.tick, **extra),
-            log_time_ns=now,
-        )
+        choice = records.choice(tick, task, in_time, counted_tick=self.tick, **extra)
+        self._record(records.robot_topic(robot, "choice"), choice)
 
     # --- the tick -----------------------------------------------------------------------------
 
@@ -277,10 +287,12 @@ class EnvironmentNode:
                     f"{self.emu.join_timeout_s:g} s: check that the robots can reach this "
                     f"environment (--connect), or lower --robots"
                 )
-            for sample in bus.drain(self.inbox, 0.05):
+            for sample in self.inbox.take_queued([]):  # polled: see environment.alarm
                 self._handle(sample)
             self._poll_liveliness()
+            self._write_records()
             self.status("waiting")
+            time.sleep(0.01)
         self.status("running", force=True)
 
     def step(self) -> bool:
@@ -315,17 +327,19 @@ class EnvironmentNode:
                 )
             pub.put(wire.Obs(tick, robot, row, *fb).encode())
             self.counters.obs_sent += 1
+        self._write_records()  # last tick's log, while the robots decide
         self._collect(deadline)
         return self._close(tick, arrived)
 
     def _collect(self, deadline: float) -> None:
+        """Take choices until the deadline (async) or until every live robot answered (lockstep)."""
+        self.alarm.set(deadline)
         while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or (self.emu.lockstep and self.tally.complete):
-                return
-            for sample in bus.drain(self.inbox, min(remaining, 0.02)):
-                self._handle(sample)
             self._poll_liveliness()
+            if time.monotonic() >= deadline or (self.emu.lockstep and self.tally.complete):
+                return
+            for sample in bus.drain(self.inbox, None):  # woken by a message or by the alarm
+                self._handle(sample)
 
     def _close(self, tick: int, arrived: np.ndarray) -> bool:
         ids = np.array(sorted(self.members), dtype=np.int64)
@@ -382,7 +396,7 @@ class EnvironmentNode:
             idle=len(ids) - busy,
             silent=int(len(ids) - sum(r in counted for r in ids.tolist())),
         )
-        self.log.write(records.WORLD, body, log_time_ns=self._now())
+        self._record(records.WORLD, body)
         self.pub_world.put(json.dumps(body))
         self.status("running")
         return bool(world.is_cleared(self.world, self.loads, tick))
@@ -416,6 +430,7 @@ class EnvironmentNode:
             wall = time.perf_counter() - started
             summary = self.summary(cleared, wall, first_tick_ns)
             summary["interrupted"] = interrupted
+            self._write_records()
             self.log.write("/summary", summary, log_time_ns=self._now())
             self.stop_robots()
             self.status("done", force=True, summary=summary)
@@ -444,6 +459,7 @@ class EnvironmentNode:
 
     def close(self) -> None:
         for entity in (
+            self.alarm,
             self.inbox,
             self.alive_sub,
             self.token,
@@ -453,7 +469,7 @@ class EnvironmentNode:
             *self.obs_pubs.values(),
         ):
             with contextlib.suppress(Exception):  # closing anyway
-                entity.undeclare()
+                entity.close() if entity is self.alarm else entity.undeclare()
 
 
 def host_name() -> str:

@@ -30,6 +30,7 @@ from robot import policy as core
 from robot.faults import FaultParams, Injector
 
 HELLO_EVERY_S = 0.25
+JOIN_POLL_S = 0.005
 ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
 
 
@@ -78,12 +79,16 @@ class RobotNode:
 
     def join(self) -> None:
         hello = wire.Hello(self.robot, os.getpid(), socket.gethostname(), _version()).encode()
-        while self.params is None:
-            self.pub_hello.put(hello)
-            for sample in bus.drain(self.inbox, HELLO_EVERY_S):
+        # Polls rather than a timed drain: a timed wait would leave a helper thread handing
+        # over every later message (one thread switch more per tick; see environment.bus).
+        next_hello = 0.0
+        while self.params is None and not self.stopped:
+            if time.monotonic() >= next_hello:
+                self.pub_hello.put(hello)
+                next_hello = time.monotonic() + HELLO_EVERY_S
+            for sample in self.inbox.take_queued([]):
                 self._dispatch(sample)
-                if self.stopped:
-                    return
+            time.sleep(JOIN_POLL_S)
 
     def _welcome(self, msg: wire.Welcome) -> None:
         config = msg.config

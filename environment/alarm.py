@@ -1,0 +1,57 @@
+"""Waking a loop that blocks on its Zenoh inbox, at a deadline or on demand.
+
+Zenoh 1.10's ``recv()`` has no timeout, and a timed wait through a helper thread
+costs a thread hand-over (and a GIL round trip) for every wait. The environment
+instead blocks in ``recv()`` on its own thread and lets this alarm publish an
+empty sample on a key its inbox subscribes to when the deadline passes, or when
+a liveliness callback pokes it (callbacks may not call Zenoh themselves). One
+thread for the whole run; a wake that arrives late is harmless, the loop checks
+its own deadline.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+
+class Alarm:
+    def __init__(self, session, key: str) -> None:
+        self._publisher = session.declare_publisher(key)  # keep referenced
+        self._cond = threading.Condition()
+        self._deadline: float | None = None
+        self._poked = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="alarm", daemon=True)
+        self._thread.start()
+
+    def set(self, deadline: float) -> None:
+        """Wake the inbox at ``deadline`` (time.monotonic()), replacing any earlier one."""
+        with self._cond:
+            self._deadline = deadline
+            self._cond.notify()
+
+    def poke(self) -> None:
+        """Wake the inbox now (safe from a Zenoh callback: no Zenoh call here)."""
+        with self._cond:
+            self._poked = True
+            self._cond.notify()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(2.0)
+        self._publisher.undeclare()
+
+    def _run(self) -> None:
+        with self._cond:
+            while not self._closed:
+                now = time.monotonic()
+                due = self._deadline is not None and now >= self._deadline
+                if due or self._poked:
+                    self._deadline = None if due else self._deadline
+                    self._poked = False
+                    self._publisher.put(b"")
+                    continue
+                self._cond.wait(None if self._deadline is None else self._deadline - now)
