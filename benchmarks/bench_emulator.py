@@ -98,7 +98,7 @@ def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
 
     Runs ``swarm up --lockstep`` with loads large enough that nothing clears
     before ``warmup + ticks`` ticks; tick times come from the /world log times,
-    the start-up time from the command's own summary (start to first tick), the
+    the start-up time from launching the command to its first tick, the
     memory from /proc of every robot process (children of the forkserver) while
     it runs: VmRSS, and PSS, which shares copy-on-write pages fairly.
     """
@@ -132,6 +132,7 @@ def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
         "--seed",
         "1",
     ]
+    launched_ns = time.time_ns()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
     memory: dict[int, tuple[float, float]] = {}
     env_cpu_s = 0.0
@@ -156,7 +157,8 @@ def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
             proc.wait(30)
         shutil.rmtree(tmp, ignore_errors=True)
     tick_s = [(b - a) / 1e9 for a, b in zip(times[warmup:], times[warmup + 1 :], strict=False)]
-    row = _summary("emulator", robots, tick_s, summary["startup_s"], env_cpu_s)
+    startup_s = (summary["first_tick_ns"] - launched_ns) / 1e9  # from the command to tick 0
+    row = _summary("emulator", robots, tick_s, startup_s, env_cpu_s)
     rss = sorted(m[0] for m in memory.values())
     pss = sorted(m[1] for m in memory.values())
     row["robot_rss_mb"] = rss[len(rss) // 2] if rss else float("nan")
