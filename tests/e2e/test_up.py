@@ -208,3 +208,65 @@ def test_ctrl_c_stops_cleanly_and_leaves_a_readable_log(swarm, tmp_path):
     assert len(log["/world"]) >= 10 and log["/summary"][0]["interrupted"] is True
     check_world(log, (100, 200, 300, 400), 4)
     assert not swarm.leftovers()
+
+
+def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
+    from environment import bus
+
+    port = bus.free_tcp_port()
+    logs = tmp_path / "logs"
+    up = swarm.start(
+        "up",
+        "--robots",
+        "3",
+        "--quiet",
+        "--json",
+        "--tick-ms",
+        "20",
+        "--max-ticks",
+        "400",
+        "--arrivals",
+        "3",
+        "--arrival-decay",
+        "0",
+        "--listen",
+        f"127.0.0.1:{port}",
+        "--run-id",
+        "churn",
+        "--log-dir",
+        str(logs),
+    )
+    path = logs / "churn.mcap"
+
+    def world_ticks() -> list[dict]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TornLogWarning)
+            return [m.data for m in iter_messages(path, topics="/world")] if path.exists() else []
+
+    def wait_for(predicate, what: str) -> None:
+        deadline = time.monotonic() + 60
+        while not predicate(world_ticks()):
+            swarm.seen |= _descendants(up.pid)
+            assert time.monotonic() < deadline and up.poll() is None, f"never saw {what}"
+            time.sleep(0.2)
+
+    wait_for(lambda w: len(w) > 20, "the run start")
+    late = swarm.start(
+        "robot", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", "churn", "--ids", "7"
+    )
+    wait_for(lambda w: w and w[-1]["alive"] == 4, "robot 7 join")
+    wait_for(lambda w: len(w) > 20 + sum(x["alive"] == 4 for x in w), "robot 7 work")
+    os.killpg(late.pid, signal.SIGINT)
+    assert swarm.wait(late, timeout=30).returncode == 0
+    done = swarm.wait(up, timeout=90)
+    assert done.returncode == 0, done.stderr[-2000:]
+    log = read_log(path)
+    faults = [f for f in log["/fault"] if f["robot"] == 7]
+    assert [f["kind"] for f in faults if f["kind"] in ("join", "leave")] == ["join", "leave"]
+    joined, left = (f["tick"] for f in faults if f["kind"] in ("join", "leave"))
+    assert 20 <= joined < left < 400
+    alive = [w["alive"] for w in log["/world"]]
+    assert alive[0] == 3 and max(alive) == 4 and alive[-1] == 3
+    assert len(log["/robot/7/choice"]) > 0
+    check_world(log, (100, 200, 300, 400), 4)
+    assert not swarm.leftovers()
