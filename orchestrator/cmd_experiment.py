@@ -97,7 +97,11 @@ def paper(
     from orchestrator.report_analysis import print_claims
 
     started = time.perf_counter()
-    outcomes = _run(plan, out, emulate)
+    try:
+        outcomes = _run(plan, out, emulate)
+    except ex.ExperimentError as err:
+        print(f"swarm: error: {err}", file=sys.stderr)
+        raise typer.Exit(1) from None
     wall_s = time.perf_counter() - started
     label = f"{robots} robots, {runs} runs" + (", emulated" if emulate else "")
     figures = ex.write_figures(outcomes, out, label)

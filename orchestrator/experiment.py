@@ -41,6 +41,10 @@ FIGURES = {
 }
 
 
+class ExperimentError(Exception):
+    """A run of the experiment could not be done; the message says which and why."""
+
+
 @dataclass(frozen=True, order=True)
 class Setting:
     algorithm: str
@@ -211,7 +215,10 @@ def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) ->
                 live=False,
             )
             if summary.get("error") or not path.exists():
-                raise RuntimeError(f"emulated run {s.name}-r{r} failed: {summary.get('error')}")
+                raise ExperimentError(
+                    f"emulated run {s.name}-r{r} failed: {summary.get('error')} "
+                    f"(log: {path}); the environment's own error is printed above"
+                )
             runs.append(analysis.run_measures(analysis.read_run(path)))
         outcomes.append(_outcome_of_logs(s, runs))
         if progress:

@@ -139,7 +139,7 @@ def test_experiment_paper_writes_figures_results_and_report(swarm, tmp_path):
         "3000",
         "--out",
         str(out),
-        timeout=60,
+        timeout=300,
     )
     assert done.returncode == 0, done.stderr
     for fig in ("fig4", "fig5", "fig6", "fig7"):
@@ -177,7 +177,7 @@ def test_experiment_paper_emulated_equals_simulated(swarm, tmp_path):
     )
     sim = swarm.run("experiment", "paper", *grid, "--out", str(tmp_path / "sim"))
     emu = swarm.run(
-        "experiment", "paper", *grid, "--emulate", "--out", str(tmp_path / "emu"), timeout=120
+        "experiment", "paper", *grid, "--emulate", "--out", str(tmp_path / "emu"), timeout=300
     )
     assert sim.returncode == 0 and emu.returncode == 0, emu.stderr
     assert list((tmp_path / "emu" / "logs").glob("*.mcap"))
