@@ -42,8 +42,12 @@ def trace_differences(log_path: str | Path, cfg: RunConfig, limit: int = 20) -> 
         if got is None:
             out.append(f"tick {rec.tick}: missing from the log")
             continue
-        for name, want in (("loads", rec.loads), ("arrivals", rec.arrivals), ("work", rec.done),
-                           ("robots_on", rec.robots_on)):
+        for name, want in (
+            ("loads", rec.loads),
+            ("arrivals", rec.arrivals),
+            ("work", rec.done),
+            ("robots_on", rec.robots_on),
+        ):
             if not np.array_equal(np.asarray(got[name]), want):
                 out.append(f"tick {rec.tick}: {name} {got[name]} != simulated {want.tolist()}")
         for robot, task in enumerate(rec.choice.tolist()):
