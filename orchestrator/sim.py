@@ -5,15 +5,16 @@ calls on arrays with a leading run axis ``(R, N, K)``. Run r of a batch with
 seed S is the trajectory the emulator produces in lockstep with seed S for
 r = 0 (the emulator is run 0).
 
-How it goes fast without changing a result: the runs are cut into chunks small
-enough that a tick's working set stays in cache; worker threads step the chunks
-(numpy releases the GIL inside its loops); arrays are stored task-major (K, runs,
-N in memory) so the core's per-task slices are contiguous; a run that has
-cleared leaves the arrays (what its remaining ticks would still do to its state
-is replayed on the state alone); and :func:`simulate_many` steps compatible
-configurations as one batch. Every per-run number is a function of that run's
-coordinates alone, so none of this depends on the chunk size, the number of
-threads or the batching (tests/unit/test_sim_fast.py).
+How it goes fast without changing a result: the runs are cut into chunks of a
+few hundred thousand cells, so that a tick's temporaries stay in cache; arrays
+are stored task-major (K, runs, N in memory) so the core's per-task slices are
+contiguous; big batches are split between worker processes (forked, results in
+shared memory; threads where forking is not safe, though the GIL costs them);
+a run that has cleared leaves the arrays (what its remaining ticks would still
+do to its state is replayed on the state alone); and :func:`simulate_many`
+steps compatible configurations as one batch. Every per-run number is a
+function of that run's coordinates alone, so none of this depends on the chunk
+size, the workers or the batching (tests/unit/test_sim_fast.py).
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ from environment.streams import Purpose
 from orchestrator.config import RunConfig
 from robot import policy as core
 
-CHUNK_CELLS = 1 << 16  # robots x tasks per chunk: a tick's temporaries stay in L2
-PARALLEL_CELLS = 1 << 18  # below this, a second thread costs more than it gains
+CHUNK_CELLS = 1 << 17  # robots x tasks per chunk: the best of cache misses vs call overhead
+PARALLEL_CELLS = 1 << 18  # below this, a second worker costs more than it gains
 WORKERS = min(2, os.cpu_count() or 1)
 NEVER = np.iinfo(np.int64).max  # the last arrival tick of arrivals that never end
 COMPACT_FRACTION = 0.25  # drop cleared runs once they are this share of a chunk
@@ -180,16 +181,9 @@ class _Chunk:
 
     def __init__(self, runs: _Runs, rows: np.ndarray) -> None:
         self.runs, self.rows = runs, rows
-        pol, algorithm = runs.policy, runs.algorithm
-        needs_init = algorithm != "automata"
-        self.keys = Keys(runs.segments(rows), runs.N, runs.K, init=needs_init)
-        if needs_init:
-            self.state = task_major(core.initial_state(pol, self.keys.robot))
-            self.keys.robot = core.RobotKeys(
-                None, self.keys.robot.select, self.keys.robot.tie_break
-            )
-        else:
-            self.state = task_major(core.initial_state(pol, self.keys.robot))
+        self.keys = Keys(runs.segments(rows), runs.N, runs.K, init=runs.algorithm != "automata")
+        self.state = task_major(core.initial_state(runs.policy, self.keys.robot))
+        self.keys.keep(np.ones(len(rows), dtype=bool))  # and forget the spent init key
         self.loads = runs.loads0[rows].copy()
         self.noise = runs.noise[rows]
         self.rates0, self.decay = runs.rates0[rows], runs.decay[rows, None]
@@ -240,10 +234,11 @@ class _Chunk:
         switched = small != last
         switched &= small >= 0
         switched &= last >= 0
-        tick_stats = (busy - work.wasted, work.wasted, self.runs.N - busy)
-        for row, value in zip(self.stats, tick_stats, strict=False):
+        switches = np.add.reduce(switched, axis=-1, dtype=np.int64)
+        for row, value in zip(
+            self.stats, (busy - work.wasted, work.wasted, self.runs.N - busy, switches), strict=True
+        ):
             row += value * self.active
-        self.stats[3] += np.add.reduce(switched, axis=-1, dtype=np.int64) * self.active
         idle = small < 0  # keep the last task through idle ticks: last = idle ? last : choice
         last += 1
         last *= idle
@@ -454,8 +449,9 @@ def _shared_zeros(shape, dtype) -> np.ndarray:
 
 def _result(runs: _Runs, g: int, curves: np.ndarray | None) -> SimResult:
     """Configuration ``g``'s results, after replaying the ticks its cleared runs skipped."""
-    rows = np.arange(runs.offsets[g], runs.offsets[g + 1])
-    _replay_idle_ticks(runs, rows[runs.saved_tick[rows] < runs.last_tick[g]], runs.last_tick[g])
+    rows = slice(runs.offsets[g], runs.offsets[g + 1])
+    behind = np.flatnonzero(runs.saved_tick[rows] < runs.last_tick[g]) + runs.offsets[g]
+    _replay_idle_ticks(runs, behind, runs.last_tick[g])
     makespan = runs.makespan[rows]
     return SimResult(
         config=runs.cfgs[g],

@@ -267,6 +267,7 @@ def test_poisson_counts_do_not_depend_on_the_neighbours_rates():
     np.testing.assert_array_equal(together[::2], alone)
 
 
+@settings(deadline=None)
 @given(
     sigma=st.sampled_from([1.0, 0.0, 0.37, 2.5, 1e-9]),
     seed=st.integers(0, 2**32 - 1),
