@@ -6,7 +6,8 @@ the same numbers without replaying each other's draw order (MODEL.md,
 "Randomness"). Only numpy; no state, no globals.
 
 Coordinates that do not change during a run (seed, run, purpose, robot, task)
-are folded once into a ``key`` array; each tick then costs one hash round.
+are folded once into a ``key`` array; each tick then costs one hash round, and
+one round gives two normals (:func:`normal_pair`).
 """
 
 from __future__ import annotations
@@ -21,8 +22,7 @@ _GOLDEN = np.uint64(_GOLDEN_INT)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
-_S11, _S32 = np.uint64(11), np.uint64(32)
-_MASK32 = np.uint64(0xFFFFFFFF)
+_S11 = np.uint64(11)
 _TWO_PI = 2.0 * np.pi
 
 

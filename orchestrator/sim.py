@@ -36,7 +36,7 @@ from environment.streams import Purpose
 from orchestrator.config import RunConfig
 from robot import policy as core
 
-CHUNK_CELLS = 1 << 17  # robots x tasks per chunk: the best of cache misses vs call overhead
+CHUNK_CELLS = 160_000  # robots x tasks per chunk: the best of cache misses vs call overhead
 PARALLEL_CELLS = 1 << 18  # below this, a second worker costs more than it gains
 WORKERS = min(2, os.cpu_count() or 1)
 NEVER = np.iinfo(np.int64).max  # the last arrival tick of arrivals that never end
@@ -183,7 +183,8 @@ class _Chunk:
         self.runs, self.rows = runs, rows
         self.keys = Keys(runs.segments(rows), runs.N, runs.K, init=runs.algorithm != "automata")
         self.state = task_major(core.initial_state(runs.policy, self.keys.robot))
-        self.keys.keep(np.ones(len(rows), dtype=bool))  # and forget the spent init key
+        robot_keys = self.keys.robot  # the initialisation key is spent: let it go
+        self.keys.robot = core.RobotKeys(None, robot_keys.select, robot_keys.tie_break)
         self.loads = runs.loads0[rows].copy()
         self.noise = runs.noise[rows]
         self.rates0, self.decay = runs.rates0[rows], runs.decay[rows, None]

@@ -9,7 +9,10 @@ from environment import streams
 
 def initial_thresholds(init_key: np.ndarray, theta_min: float, theta_max: float) -> np.ndarray:
     """theta uniform in [theta_min, theta_max] from each robot's own stream."""
-    return theta_min + (theta_max - theta_min) * streams.uniform(init_key, 0)
+    theta = streams.uniform(init_key, 0)
+    theta *= theta_max - theta_min
+    theta += theta_min
+    return theta
 
 
 def response(stimulus: np.ndarray, thresholds: np.ndarray, steepness: float) -> np.ndarray:
