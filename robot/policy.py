@@ -184,7 +184,7 @@ def select_random(scores: np.ndarray, key: np.ndarray, tick: int, may_idle: bool
     for partial in cumulative:
         choice += partial <= u
     if may_idle:  # past the last task: idle
-        choice -= (n_tasks + 1) * (choice >= n_tasks)
+        choice -= np.multiply(choice >= n_tasks, n_tasks + 1, dtype=small)
     else:
         np.minimum(choice, n_tasks - 1, out=choice)
     return choice.astype(np.int64)
