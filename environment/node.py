@@ -18,7 +18,6 @@ import signal
 import socket
 import sys
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
@@ -27,47 +26,18 @@ from environment import bus, records, streams, world
 from environment import protocol as wire
 from environment.alarm import Alarm
 from environment.emulation import Emulation, crash_victims
+from environment.journal import Journal
 from environment.recorder import Recorder
 from environment.streams import Purpose
-from environment.tally import DROPPED, IN_TIME, LATE, Tally
+from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
 from environment.world import WorldParams
 
 STATUS_EVERY_S = 0.25
 
 
-@dataclass
-class Counters:
-    obs_sent: int = 0
-    choices_in_time: int = 0
-    choices_late: int = 0
-    choices_dropped: int = 0
-    lost_obs: int = 0
-    lost_choices: int = 0
-    delayed: int = 0
-    rejected: int = 0
-    joins: int = 0
-    leaves: int = 0
-    crashes: int = 0
-    per_robot: dict = field(default_factory=lambda: collections.defaultdict(collections.Counter))
-
-    def count(self, name: str, robot: int | None = None) -> None:
-        setattr(self, name, getattr(self, name) + 1)
-        if robot is not None:
-            self.per_robot[robot][name] += 1
-
-    def totals(self) -> dict:
-        return {k: v for k, v in vars(self).items() if k != "per_robot"}
-
-
 class EnvironmentNode:
     def __init__(self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder):
-        self.session, self.run_id, self.config, self.emu, self.log = (
-            session,
-            run_id,
-            config,
-            emu,
-            recorder,
-        )
+        self.session, self.run_id, self.config, self.emu = session, run_id, config, emu
         self.world = WorldParams(**config["world"])
         self.algorithm = config["algorithm"]
         self.seed = int(config["seed"])
@@ -92,13 +62,12 @@ class EnvironmentNode:
         self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
         self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
         self.alarm = Alarm(session, self.wake_key)
-        self._records: list[tuple[str, dict, int]] = []
+        self.journal = Journal(session, run_id, recorder)
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
         self.alive_sub = session.liveliness().declare_subscriber(
             f"{wire.PREFIX}/{run_id}/alive/*", self._on_liveliness, history=True
         )
         self.pub_world = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "world"))
-        self.pub_fault = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "fault"))
         self.pub_status = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "status"))
         self.obs_pubs: dict[int, zenoh.Publisher] = {}
         self._status_at = 0.0
@@ -109,19 +78,8 @@ class EnvironmentNode:
     def _now(self) -> int:
         return time.time_ns()
 
-    def _record(self, topic: str, body: dict) -> None:
-        """Queue a log record; they are written while the robots think (see step)."""
-        self._records.append((topic, body, self._now()))
-
-    def _write_records(self) -> None:
-        for topic, body, t_ns in self._records:
-            self.log.write(topic, body, log_time_ns=t_ns)
-            if topic == records.FAULT:
-                self.pub_fault.put(json.dumps(body))
-        self._records.clear()
-
     def _fault(self, kind: str, robot: int | None = None, **detail) -> None:
-        self._record(records.FAULT, records.fault(self.tick, kind, robot, **detail))
+        self.journal.fault(self.tick, kind, robot, **detail)
 
     def _send(self, robot: int, kind: str, msg: wire.Message) -> None:
         self.session.put(
@@ -267,13 +225,13 @@ class EnvironmentNode:
             row, (fb_tick, fb_task, fb_reward) = sent
             fb = {"reward": fb_reward} if self.algorithm == "automata" else {"performed": fb_task}
             obs = records.obs(tick, row, feedback_tick=fb_tick, **fb)
-            self._record(records.robot_topic(robot, "obs"), obs)
+            self.journal.record(records.robot_topic(robot, "obs"), obs)
         if isinstance(state, list) and len(state) == self.n_tasks:
-            self._record(
+            self.journal.record(
                 records.robot_topic(robot, "state"), records.state(tick, self.algorithm, state)
             )
         choice = records.choice(tick, task, in_time, counted_tick=self.tick, **extra)
-        self._record(records.robot_topic(robot, "choice"), choice)
+        self.journal.record(records.robot_topic(robot, "choice"), choice)
 
     # --- the tick -----------------------------------------------------------------------------
 
@@ -290,7 +248,7 @@ class EnvironmentNode:
             for sample in self.inbox.take_queued([]):  # polled: see environment.alarm
                 self._handle(sample)
             self._poll_liveliness()
-            self._write_records()
+            self.journal.flush()
             self.status("waiting")
             time.sleep(0.01)
         self.status("running", force=True)
@@ -327,7 +285,7 @@ class EnvironmentNode:
                 )
             pub.put(wire.Obs(tick, robot, row, *fb).encode())
             self.counters.obs_sent += 1
-        self._write_records()  # last tick's log, while the robots decide
+        self.journal.flush()  # last tick's log, while the robots decide
         self._collect(deadline)
         return self._close(tick, arrived)
 
@@ -396,7 +354,7 @@ class EnvironmentNode:
             idle=len(ids) - busy,
             silent=int(len(ids) - sum(r in counted for r in ids.tolist())),
         )
-        self._record(records.WORLD, body)
+        self.journal.record(records.WORLD, body)
         self.pub_world.put(json.dumps(body))
         self.status("running")
         return bool(world.is_cleared(self.world, self.loads, tick))
@@ -430,8 +388,7 @@ class EnvironmentNode:
             wall = time.perf_counter() - started
             summary = self.summary(cleared, wall, first_tick_ns)
             summary["interrupted"] = interrupted
-            self._write_records()
-            self.log.write("/summary", summary, log_time_ns=self._now())
+            self.journal.write_now("/summary", summary)
             self.stop_robots()
             self.status("done", force=True, summary=summary)
         return summary
@@ -464,12 +421,12 @@ class EnvironmentNode:
             self.alive_sub,
             self.token,
             self.pub_world,
-            self.pub_fault,
+            self.journal,
             self.pub_status,
             *self.obs_pubs.values(),
         ):
             with contextlib.suppress(Exception):  # closing anyway
-                entity.close() if entity is self.alarm else entity.undeclare()
+                entity.close() if entity in (self.alarm, self.journal) else entity.undeclare()
 
 
 def host_name() -> str:

@@ -1,4 +1,4 @@
-"""Which choices count for which tick: the environment's rules for a message-passing world.
+"""Which choices count for which tick, and the message counters of a run.
 
 Pure bookkeeping, no Zenoh. A choice for tick t that arrives
 
@@ -11,6 +11,7 @@ Pure bookkeeping, no Zenoh. A choice for tick t that arrives
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass, field
 
 IN_TIME, LATE, DROPPED = "in_time", "late", "dropped"
@@ -67,3 +68,27 @@ class Tally:
     @property
     def complete(self) -> bool:
         return not self.expected
+
+
+@dataclass
+class Counters:
+    obs_sent: int = 0
+    choices_in_time: int = 0
+    choices_late: int = 0
+    choices_dropped: int = 0
+    lost_obs: int = 0
+    lost_choices: int = 0
+    delayed: int = 0
+    rejected: int = 0
+    joins: int = 0
+    leaves: int = 0
+    crashes: int = 0
+    per_robot: dict = field(default_factory=lambda: collections.defaultdict(collections.Counter))
+
+    def count(self, name: str, robot: int | None = None) -> None:
+        setattr(self, name, getattr(self, name) + 1)
+        if robot is not None:
+            self.per_robot[robot][name] += 1
+
+    def totals(self) -> dict:
+        return {k: v for k, v in vars(self).items() if k != "per_robot"}

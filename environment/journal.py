@@ -1,0 +1,44 @@
+"""The environment's journal: log records queued during a tick, written while robots decide.
+
+Writing a record (JSON, MCAP) costs more than making it; the environment makes
+them as things happen and writes them right after sending the next tick's
+observations, off the path between the last choice and the next observation.
+Faults are also published on ``swarm/<run>/fault`` for watchers.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+from environment import bus, records
+from environment import protocol as wire
+from environment.recorder import Recorder
+
+
+class Journal:
+    def __init__(self, session, run_id: str, recorder: Recorder) -> None:
+        self.recorder = recorder
+        self.pub_fault = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "fault"))
+        self._queued: list[tuple[str, dict, int]] = []
+
+    def record(self, topic: str, body: dict) -> None:
+        self._queued.append((topic, body, time.time_ns()))
+
+    def fault(self, tick: int, kind: str, robot: int | None = None, **detail) -> None:
+        self.record(records.FAULT, records.fault(tick, kind, robot, **detail))
+
+    def flush(self) -> None:
+        for topic, body, t_ns in self._queued:
+            self.recorder.write(topic, body, log_time_ns=t_ns)
+            if topic == records.FAULT:
+                self.pub_fault.put(json.dumps(body))
+        self._queued.clear()
+
+    def write_now(self, topic: str, body: dict) -> None:
+        self.flush()
+        self.recorder.write(topic, body, log_time_ns=time.time_ns())
+
+    def close(self) -> None:
+        self.flush()
+        self.pub_fault.undeclare()
