@@ -137,15 +137,19 @@ def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
     memory: dict[int, tuple[float, float]] = {}
     env_cpu_s = 0.0
     try:
+        env_pid, robot_pids = None, []
         while proc.poll() is None:
-            env_pid, robot_pids = _emulator_processes(proc.pid)
+            # scanning /proc costs CPU the run needs: only until every robot is found, then
+            # a light look at the same processes once a second
+            if env_pid is None or len(robot_pids) < robots:
+                env_pid, robot_pids = _emulator_processes(proc.pid)
             for pid in robot_pids:
                 rss, pss = _memory_mb(pid)
                 if rss:
                     memory[pid] = max(memory.get(pid, (0.0, 0.0)), (rss, pss))
             if env_pid:
                 env_cpu_s = max(env_cpu_s, _cpu_s(env_pid))
-            time.sleep(0.2)
+            time.sleep(0.2 if len(robot_pids) < robots else 1.0)
         out = proc.stdout.read()
         summary = json.loads(out.strip().splitlines()[-1])
         times = [

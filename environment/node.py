@@ -187,7 +187,7 @@ class EnvironmentNode:
             self._report(robot, key, msg)
 
     def _choice(self, robot: int, key: str, msg: wire.Choice) -> None:
-        reason = self.tally.check(robot, msg.tick, msg.task, set(self.members))
+        reason = self.tally.check(robot, msg.tick, msg.task, self.members)
         if reason is None and len(msg.state) != self.n_tasks:
             reason = f"state has {len(msg.state)} values, expected {self.n_tasks}"
         if reason is not None:

@@ -34,7 +34,7 @@ class Tally:
     expected: set[int] = field(default_factory=set)  # lockstep: members still to answer
     counted: dict[int, Counted] = field(default_factory=dict)
 
-    def check(self, robot: int, tick: int, task: int, members: set[int]) -> str | None:
+    def check(self, robot: int, tick: int, task: int, members) -> str | None:
         """Why this choice must be rejected, or None if it is acceptable."""
         if robot not in members:
             return f"robot {robot} is not a member of the run (never joined, left or crashed)"

@@ -261,7 +261,7 @@ def test_a_log_cut_anywhere_reads_as_a_prefix_and_recovers(cut, extra):
 
 json_values = st.one_of(
     st.integers(min_value=-(2**63), max_value=2**64),
-    st.floats(allow_nan=False),
+    st.floats(allow_nan=False, allow_infinity=False),
     st.text(max_size=20),
 )
 
@@ -273,6 +273,12 @@ def test_arbitrary_dicts_round_trip(messages):
         path = Path(tmp) / "run.mcap"
         write_log(path, [("/any", m) for m in messages])
         assert [m.data for m in read_all(path)] == messages
+
+
+def test_non_finite_floats_are_written_as_null(tmp_path):
+    path = tmp_path / "run.mcap"
+    write_log(path, [("/any", {"a": float("inf"), "b": float("nan"), "c": 1.5})])
+    assert [m.data for m in read_all(path)] == [{"a": None, "b": None, "c": 1.5}]
 
 
 def test_recover_refuses_to_overwrite_unless_told(tmp_path):
