@@ -34,7 +34,10 @@ def two_hosts():
     made: list[str] = []
     try:
         for ns in (hub, robots):
-            _ip("netns", "add", ns)
+            try:
+                _ip("netns", "add", ns)
+            except subprocess.CalledProcessError as err:
+                pytest.skip(f"cannot make a network namespace here: {err.stderr.strip()}")
             made.append(ns)
             _ip("-n", ns, "link", "set", "lo", "up")
         _ip(
