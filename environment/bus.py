@@ -408,3 +408,10 @@ def _endpoints_of(config: zenoh.Config, role: str, mode: str) -> str:
     if isinstance(endpoints, dict):  # a mode-dependent value, as in Zenoh's defaults
         endpoints = endpoints.get(mode) or []
     return ", ".join(endpoints) or "(no endpoint)"
+
+
+def close_all(entities) -> None:
+    """Undeclare (or close) each Zenoh entity or object with ``close``; errors do not stop the rest."""
+    for entity in entities:
+        with contextlib.suppress(Exception):  # closing anyway; the session's close does the rest
+            (entity.close if hasattr(entity, "close") else entity.undeclare)()

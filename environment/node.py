@@ -12,7 +12,6 @@ Nothing here decides for a robot; nothing here imports the robot package.
 from __future__ import annotations
 
 import collections
-import contextlib
 import json
 import signal
 import socket
@@ -415,18 +414,18 @@ class EnvironmentNode:
             self._send(robot, "control", stop)
 
     def close(self) -> None:
-        for entity in (
-            self.alarm,
-            self.inbox,
-            self.alive_sub,
-            self.token,
-            self.pub_world,
-            self.journal,
-            self.pub_status,
-            *self.obs_pubs.values(),
-        ):
-            with contextlib.suppress(Exception):  # closing anyway
-                entity.close() if entity in (self.alarm, self.journal) else entity.undeclare()
+        bus.close_all(
+            (
+                self.alarm,
+                self.inbox,
+                self.alive_sub,
+                self.token,
+                self.pub_world,
+                self.journal,
+                self.pub_status,
+                *self.obs_pubs.values(),
+            )
+        )
 
 
 def host_name() -> str:

@@ -42,24 +42,7 @@ def sim(
     ] = None,
 ) -> None:
     """Run R independent repetitions, vectorised over robots and runs, and summarise them."""
-    cfg = o.build_config(
-        algorithm=algorithm,
-        selection=selection,
-        robots=robots,
-        loads=loads,
-        noise=noise,
-        arrivals=arrivals,
-        arrival_decay=arrival_decay,
-        runs=runs,
-        seed=seed,
-        max_ticks=max_ticks,
-        sigma=sigma,
-        theta_min=theta_min,
-        theta_max=theta_max,
-        steepness=steepness,
-        learning_rate=learning_rate,
-        work_rates=work_rates,
-    )
+    cfg = o.build_config(runs=runs, **o.model_options(locals()))
     if out is not None and runs != 1:
         raise typer.BadParameter(
             f"writes one run; use it with --runs 1 (got --runs {runs})", param_hint="'--out'"

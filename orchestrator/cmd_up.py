@@ -145,24 +145,7 @@ def up(
             "oracle is a central allocator with no robots of its own; use it in 'swarm sim'",
             param_hint="'--algorithm'",
         )
-    cfg = o.build_config(
-        algorithm=algorithm,
-        selection=selection,
-        robots=robots,
-        loads=loads,
-        noise=noise,
-        arrivals=arrivals,
-        arrival_decay=arrival_decay,
-        runs=1,
-        seed=seed,
-        max_ticks=max_ticks,
-        sigma=sigma,
-        theta_min=theta_min,
-        theta_max=theta_max,
-        steepness=steepness,
-        learning_rate=learning_rate,
-        work_rates=work_rates,
-    )
+    cfg = o.build_config(runs=1, **o.model_options(locals()))
     mean, jitter = _parse_delay(delay_ms)
     try:
         emu = Emulation(

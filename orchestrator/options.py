@@ -140,6 +140,30 @@ def option_name(message: str) -> str:
     return message.replace("'n_tasks'", "the number of tasks (--loads)")
 
 
+MODEL_OPTIONS = (
+    "algorithm",
+    "selection",
+    "robots",
+    "loads",
+    "noise",
+    "arrivals",
+    "arrival_decay",
+    "seed",
+    "max_ticks",
+    "sigma",
+    "theta_min",
+    "theta_max",
+    "steepness",
+    "learning_rate",
+    "work_rates",
+)
+
+
+def model_options(values: dict) -> dict:
+    """The model options among a command's parameters (pass it ``locals()``)."""
+    return {name: values[name] for name in MODEL_OPTIONS}
+
+
 def build_config(
     *,
     algorithm: Algorithm,

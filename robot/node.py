@@ -12,7 +12,6 @@ killed (an injected crash), or the environment has been gone for a while.
 
 from __future__ import annotations
 
-import contextlib
 import heapq
 import os
 import signal
@@ -193,16 +192,16 @@ class RobotNode:
                 self.pub_choice.put(item.encode())
 
     def close(self) -> None:
-        for entity in (
-            self.token,
-            self.env_watch,
-            self.inbox,
-            self.pub_hello,
-            self.pub_choice,
-            self.pub_report,
-        ):
-            with contextlib.suppress(Exception):  # closing anyway
-                entity.undeclare()
+        bus.close_all(
+            (
+                self.token,
+                self.env_watch,
+                self.inbox,
+                self.pub_hello,
+                self.pub_choice,
+                self.pub_report,
+            )
+        )
 
 
 def _version() -> str:
