@@ -31,7 +31,7 @@ from environment.streams import Purpose
 from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
 from environment.world import WorldParams
 
-STATUS_EVERY_S = 0.25
+STATUS_EVERY_S = 0.125  # watchers draw from the status alone, not every /world
 
 
 class EnvironmentNode:
@@ -62,6 +62,7 @@ class EnvironmentNode:
         self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
         self.alarm = Alarm(session, self.wake_key)
         self.journal = Journal(session, run_id, recorder)
+        self.robots_on = [0] * self.n_tasks
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
         self.alive_sub = session.liveliness().declare_subscriber(
             f"{wire.PREFIX}/{run_id}/alive/*", self._on_liveliness, history=True
@@ -111,6 +112,7 @@ class EnvironmentNode:
             "alive": len(self.members),
             "expected": self.expected,
             "loads": self.loads.tolist(),
+            "robots_on": self.robots_on,
             **self.counters.totals(),
             **extra,
         }
@@ -354,6 +356,7 @@ class EnvironmentNode:
             silent=int(len(ids) - sum(r in counted for r in ids.tolist())),
         )
         self.journal.record(records.WORLD, body)
+        self.robots_on = body["robots_on"]
         self.pub_world.put(json.dumps(body))
         self.status("running")
         return bool(world.is_cleared(self.world, self.loads, tick))

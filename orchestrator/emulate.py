@@ -112,11 +112,11 @@ def _watch(env: EnvironmentProcess, watcher, run_id: str, cfg: RunConfig, live: 
     from orchestrator.live import render
 
     initial = list(cfg.world.loads)
-    with Live(render(run_id, None, None, 0.0, initial), refresh_per_second=8) as view:
+    with Live(render(run_id, None, 0.0, initial), refresh_per_second=8) as view:
         while env.poll() is None:
-            status, world = watcher.get("status"), watcher.get("world")
+            status = watcher.get("status")
             rate = watcher.tick_rate(status["tick"]) if status else 0.0
-            view.update(render(run_id, world, status, rate, initial))
+            view.update(render(run_id, status, rate, initial))
             time.sleep(0.125)
 
 

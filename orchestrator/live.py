@@ -1,7 +1,8 @@
-"""Watching a run on the bus: the latest world and status messages, drawn with rich.
+"""Watching a run on the bus: the latest status message, drawn with rich.
 
-A watcher is just another Zenoh client: it subscribes to ``swarm/<run>/world``
-and ``swarm/<run>/status`` and keeps the latest of each (the callbacks only
+A watcher is just another Zenoh client: it subscribes to ``swarm/<run>/status``
+(about 8 a second, with the loads and robots per task; not every tick's
+``/world``, which would cost the run a message a tick) and keeps the latest (the callbacks only
 store bytes; decoding and drawing happen in the caller's loop).
 """
 
@@ -24,7 +25,7 @@ class Watcher:
         self.latest: dict[str, bytes] = {}
         self._subs = [
             self.session.declare_subscriber(wire.topic_key(run_id, topic), self._keeper(topic))
-            for topic in ("world", "status")
+            for topic in ("status",)
         ]
         self._rate: list[tuple[float, int]] = []
 
@@ -62,9 +63,7 @@ def _connect(connect: str, hub_alive, timeout_s: float):
                 raise
 
 
-def render(
-    run_id: str, world: dict | None, status: dict | None, rate: float, initial: list[int]
-) -> Group:
+def render(run_id: str, status: dict | None, rate: float, initial: list[int]) -> Group:
     header = Text(f"swarm up — run {run_id}", style="bold")
     if status is None:
         return Group(header, Text("starting the environment..."))
@@ -77,8 +76,8 @@ def render(
     table.add_column("load", justify="right")
     table.add_column("robots on", justify="right")
     table.add_column("", min_width=30)
-    loads = (world or status)["loads"]
-    on = (world or {}).get("robots_on", [0] * len(loads))
+    loads = status["loads"]
+    on = status.get("robots_on", [0] * len(loads))
     top = max(max(initial, default=1), max(loads, default=1), 1)
     for j, (load, n) in enumerate(zip(loads, on, strict=False)):
         bar = "█" * int(round(30 * load / top))
