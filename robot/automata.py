@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+SMALL_CELLS = 64  # below this, the compact path (see robot.policy)
+
 
 def initial_probabilities(shape: tuple[int, ...], n_tasks: int) -> np.ndarray:
     """The indifference position p = 1/K (eq. 8)."""
@@ -27,6 +29,11 @@ def update_probabilities(
     task = np.asarray(task)
     rate = learning_rate * (np.asarray(reward, dtype=np.float64) * (task >= 0))
     keep = 1.0 - rate
+    if probabilities.size <= SMALL_CELLS:  # one robot: fewer calls, the same operations
+        mask = task[..., None] == np.arange(n_tasks)
+        kept = np.multiply(probabilities, keep[..., None], out=out)
+        kept += np.multiply(mask, rate[..., None])
+        return kept
     small = task.astype(np.int8 if n_tasks < 127 else np.int64, copy=False)
     if out is None:
         out = np.empty_like(probabilities, dtype=np.float64)

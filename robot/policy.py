@@ -135,6 +135,8 @@ def select_max(scores: np.ndarray, tie_key: np.ndarray, tick: int, may_idle: boo
     draws are made only for the rows that tie; being a pure function of the
     coordinates, they are the same draws a full computation would make.
     """
+    if scores.size <= SMALL_CELLS:
+        return _select_max_compact(scores, tie_key, tick, may_idle)
     n_tasks = scores.shape[-1]
     columns = [scores[..., j] for j in range(n_tasks)]  # K is small: slices beat axis=-1
     best = columns[0].copy()
@@ -172,6 +174,8 @@ def select_random(scores: np.ndarray, key: np.ndarray, tick: int, may_idle: bool
     normalisation scales the draw (``u * max(1, sum T)``) rather than dividing the
     K partial sums; the sums run over tasks in index order.
     """
+    if scores.size <= SMALL_CELLS:
+        return _select_random_compact(scores, key, tick, may_idle)
     n_tasks = scores.shape[-1]
     cumulative = [scores[..., 0]]
     for j in range(1, n_tasks):
@@ -188,3 +192,40 @@ def select_random(scores: np.ndarray, key: np.ndarray, tick: int, may_idle: bool
     else:
         np.minimum(choice, n_tasks - 1, out=choice)
     return choice.astype(np.int64)
+
+
+# --- a few robots (one robot process: (1, K)) --------------------------------------------------
+# The batch paths above loop over tasks with per-task slices, which pays off on large
+# arrays; for a handful of cells the call count dominates, so these take fewer calls. The
+# operations are exact (max, comparisons) or the same float operations in the same order,
+# so both paths give the same bits (tests/unit/test_policy.py checks it).
+
+SMALL_CELLS = 64
+
+
+def _select_max_compact(scores, tie_key, tick, may_idle):
+    best = scores.max(axis=-1)
+    is_best = scores == best[..., None]
+    choice = is_best.argmax(axis=-1)
+    tied = is_best.sum(axis=-1) > 1
+    positive = best > 0
+    if may_idle:
+        tied &= positive
+    if tied.any():
+        draw = streams.uniform(tie_key[tied], tick)
+        choice[tied] = np.where(is_best[tied], draw, -1.0).argmax(axis=-1)
+    if may_idle:
+        choice = np.where(positive, choice, -1)
+    return choice.astype(np.int64)
+
+
+def _select_random_compact(scores, key, tick, may_idle):
+    n_tasks = scores.shape[-1]
+    cumulative = np.cumsum(scores, axis=-1)  # in task order, as the batch path adds them
+    u = streams.uniform(key, tick)
+    if may_idle:
+        u *= np.maximum(1.0, cumulative[..., -1])
+    choice = (cumulative <= u[..., None]).sum(axis=-1)
+    if may_idle:
+        return np.where(choice >= n_tasks, -1, choice).astype(np.int64)
+    return np.minimum(choice, n_tasks - 1).astype(np.int64)

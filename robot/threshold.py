@@ -6,6 +6,8 @@ import numpy as np
 
 from environment import streams
 
+SMALL_CELLS = 64  # below this, the compact path (see robot.policy)
+
 
 def initial_thresholds(init_key: np.ndarray, theta_min: float, theta_max: float) -> np.ndarray:
     """theta uniform in [theta_min, theta_max] from each robot's own stream."""
@@ -42,6 +44,10 @@ def update_thresholds(
     """
     n_tasks = thresholds.shape[-1]
     performed = np.asarray(performed)
+    if thresholds.size <= SMALL_CELLS:  # one robot: fewer calls, the same steps (+-sigma)
+        step = np.where(performed[..., None] == np.arange(n_tasks), -sigma, sigma)
+        updated = np.add(thresholds, step, out=out)
+        return np.clip(updated, theta_min, theta_max, out=updated)
     small = performed.astype(np.int8 if n_tasks < 127 else np.int64, copy=False)
     if out is None:
         out = np.empty_like(thresholds, dtype=np.float64)

@@ -128,3 +128,44 @@ def test_one_robot_call_equals_its_row_of_the_batch(seed, algorithm, selection, 
     batch_next = core.learn(params, batch_state, batch_choice, reward)
     one_next = core.learn(params, one_state, one_choice, reward[run, robot][None])
     np.testing.assert_array_equal(one_next[0], batch_next[run, robot])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    scores=hnp.arrays(
+        np.float64, (3, K), elements=st.sampled_from([0.0, 0.25, 0.5, 0.9, 1.0, 2.0])
+    ),
+    performed=hnp.arrays(np.int64, (3,), elements=st.integers(-1, K - 1)),
+    reward=hnp.arrays(np.int8, (3,), elements=st.integers(0, 1)),
+    may_idle=st.booleans(),
+    tick=st.integers(0, 10**6),
+)
+def test_the_compact_path_for_few_robots_equals_the_batch_path(
+    scores, performed, reward, may_idle, tick
+):
+    """A robot process takes the compact path, the simulator the batch path: same bits."""
+    big = 200  # rows: past SMALL_CELLS, so the batch path runs
+    keys = RobotKeys.make(3, np.arange(big * 3), K)
+    small_keys = RobotKeys.make(3, np.arange(3), K)
+    tiled = np.tile(scores, (big, 1))
+    for select, key, small_key in (
+        (core.select_max, keys.tie_break, small_keys.tie_break),
+        (core.select_random, keys.select, small_keys.select),
+    ):
+        np.testing.assert_array_equal(
+            select(scores, small_key, tick, may_idle), select(tiled, key, tick, may_idle)[:3]
+        )
+    theta = np.tile(np.array([[1.0, 50.0, 99.5, 100.0]]), (3, 1)) + scores
+    np.testing.assert_array_equal(
+        threshold.update_thresholds(theta, performed, 1.0, 1.0, 100.0),
+        threshold.update_thresholds(
+            np.tile(theta, (big, 1)), np.tile(performed, big), 1.0, 1.0, 100.0
+        )[:3],
+    )
+    p = (scores + 0.1) / (scores + 0.1).sum(axis=1, keepdims=True)
+    np.testing.assert_array_equal(
+        automata.update_probabilities(p, performed, reward, 0.2),
+        automata.update_probabilities(
+            np.tile(p, (big, 1)), np.tile(performed, big), np.tile(reward, big), 0.2
+        )[:3],
+    )
