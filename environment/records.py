@@ -17,6 +17,11 @@ def robot_topic(robot: int, kind: str) -> str:
     return f"/robot/{robot}/{kind}"
 
 
+def _floats(values) -> list:
+    # the emulator hands over lists of Python floats already; the simulator numpy rows
+    return values if type(values) is list else np.asarray(values, dtype=float).tolist()
+
+
 def world(tick, loads, arrivals, work, robots_on, alive, **extra) -> dict:
     return {
         "tick": int(tick),
@@ -35,11 +40,11 @@ def choice(tick, task, in_time=True, **extra) -> dict:
 
 def state(tick, algorithm: str, values) -> dict:
     name = "probabilities" if algorithm == "automata" else "thresholds"
-    return {"tick": int(tick), name: np.asarray(values, dtype=float).tolist()}
+    return {"tick": int(tick), name: _floats(values)}
 
 
 def obs(tick, loads, *, reward=None, performed=None, **extra) -> dict:
-    body = {"tick": int(tick), "loads": np.asarray(loads, dtype=float).tolist()}
+    body = {"tick": int(tick), "loads": _floats(loads)}
     if reward is not None:
         body["reward"] = int(reward)
     if performed is not None:
