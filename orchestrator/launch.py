@@ -31,13 +31,15 @@ def _robot_context():
 
 
 def _stop_forkserver() -> None:
-    """End the forkserver now rather than when this process exits (it would outlive a caller
-    that goes on, e.g. a test). ``_stop`` is the standard library's own shutdown hook."""
-    from multiprocessing import forkserver
+    """End the forkserver (and the resource tracker it started) now rather than when this
+    process exits: they would outlive a caller that goes on, e.g. an experiment or a test.
+    ``_stop`` is the standard library's own shutdown hook for both."""
+    from multiprocessing import forkserver, resource_tracker
 
-    stop = getattr(forkserver._forkserver, "_stop", None)
-    if stop is not None:
-        stop()
+    for helper in (forkserver._forkserver, resource_tracker._resource_tracker):
+        stop = getattr(helper, "_stop", None)
+        if stop is not None:
+            stop()
 
 
 def _robot_main(connect: str, run_id: str, robot: int) -> None:

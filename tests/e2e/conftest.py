@@ -117,11 +117,18 @@ class Swarm:
             for f in proc.files:
                 f.close()
 
-    def leftovers(self) -> list[int]:
+    def leftovers(self, grace_s: float = 3.0) -> list[int]:
+        """Processes seen below our commands that are still alive after ``grace_s``
+        (a helper whose parent just exited may need a moment to see it and go)."""
         pids = set(self.seen)
         for proc in self.procs:
             pids |= _descendants(proc.pid)
-        return sorted(p for p in pids if _alive(p))
+        deadline = time.monotonic() + grace_s
+        while True:
+            alive = sorted(p for p in pids if _alive(p))
+            if not alive or time.monotonic() > deadline:
+                return alive
+            time.sleep(0.1)
 
 
 @pytest.fixture
