@@ -9,7 +9,9 @@ not join in time, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
+import os
 import signal
 import sys
 
@@ -23,16 +25,30 @@ def _interrupt(signum, _frame):
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
+def _end_with_parent(parent_pid: int) -> None:
+    """Ask Linux for SIGTERM when the orchestrator dies (even SIGKILLed), so a run never
+    goes on alone: SIGTERM ends it like Ctrl-C, with the log closed and the robots told."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return  # not Linux: the run then ends at --max-ticks or on Ctrl-C
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGTERM)  # the parent died before we asked
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m environment", description=__doc__)
     parser.add_argument("--listen", action="append", required=True, help="endpoint(s) to listen on")
     parser.add_argument("--run-id", required=True)
     parser.add_argument("--spec", required=True, help="JSON file: {config, emulation, metadata}")
     parser.add_argument("--log", required=True, help="the MCAP file to write")
+    parser.add_argument("--parent-pid", type=int, help="end the run (cleanly) if this process dies")
     args = parser.parse_args(argv)
     # explicit, so that SIGINT works even when started with it ignored (a shell's background job)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
+    if args.parent_pid is not None:
+        _end_with_parent(args.parent_pid)
     try:
         with open(args.spec) as f:
             spec = json.load(f)

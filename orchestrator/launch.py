@@ -106,6 +106,8 @@ class EnvironmentProcess:
             spec_path,
             "--log",
             log_path,
+            "--parent-pid",
+            str(os.getpid()),
         ]
         # stdout carries only the final SUMMARY line; errors go straight to the user's stderr
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)

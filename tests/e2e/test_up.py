@@ -270,3 +270,44 @@ def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
     assert len(log["/robot/7/choice"]) > 0
     check_world(log, (100, 200, 300, 400), 4)
     assert not swarm.leftovers()
+
+
+def test_a_killed_orchestrator_takes_its_run_down_cleanly(swarm, tmp_path):
+    """SIGKILL on `swarm up` itself: the environment ends the run (log closed), robots leave."""
+    logs = tmp_path / "logs"
+    proc = swarm.start(
+        "up",
+        "--robots",
+        "3",
+        "--quiet",
+        "--json",
+        "--tick-ms",
+        "30",
+        "--max-ticks",
+        "100000",
+        "--arrivals",
+        "3",
+        "--arrival-decay",
+        "0",
+        "--run-id",
+        "orphan",
+        "--log-dir",
+        str(logs),
+    )
+    path = logs / "orphan.mcap"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        swarm.seen |= _descendants(proc.pid)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TornLogWarning)
+            if path.exists() and sum(1 for _ in iter_messages(path, topics="/world")) >= 5:
+                break
+        time.sleep(0.2)
+    swarm.seen |= _descendants(proc.pid)
+    proc.kill()  # the orchestrator only; its children are on their own now
+    proc.wait(10)
+    assert not swarm.leftovers(grace_s=20.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TornLogWarning)  # closed properly, not torn
+        summary = [m.data for m in iter_messages(path, topics="/summary")]
+    assert summary and summary[0]["interrupted"] is True
