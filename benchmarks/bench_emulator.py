@@ -387,14 +387,13 @@ def _print_table(results: list[dict]) -> None:
             f"{row['startup_s']:>11.2f}{row['hub_cpu_s']:>11.2f}"
             f"{row.get('robot_rss_mb', float('nan')):>14.1f}{row.get('robot_pss_mb', float('nan')):>14.1f}"
         )
-    floors = {r["robots"]: r for r in results if r["measure"].startswith("floor")}
     for row in results:
-        floor = floors.get(row["robots"])
-        if row["measure"] == "emulator" and floor:
-            ratio = row["ticks_per_s"] / floor["ticks_per_s"]
-            print(
-                f"emulator / {floor['measure']} at {row['robots']} robots: {ratio:.2f} of the floor"
-            )
+        if row["measure"] != "emulator":
+            continue
+        for floor in results:
+            if floor["measure"].startswith("floor") and floor["robots"] == row["robots"]:
+                ratio = row["ticks_per_s"] / floor["ticks_per_s"]
+                print(f"emulator / {floor['measure']} at {row['robots']} robots: {ratio:.2f}")
 
 
 def main(argv: list[str] | None = None) -> int:
