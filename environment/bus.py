@@ -119,6 +119,13 @@ def make_config(
         _insert(config, "scouting/delay", 0)
     if lease_ms is not None:
         _insert(config, "transport/link/tx/lease", int(lease_ms))
+        # A BLOCK put to a dead link waits this long before the transport is closed (5 s by
+        # default): with a short lease, a cut link should not stall the sender longer.
+        _insert(
+            config,
+            "transport/link/tx/queue/congestion_control/block/wait_before_close",
+            int(lease_ms) * 1000,
+        )
     _insert(config, "timestamping/enabled", bool(timestamping))
     return config
 

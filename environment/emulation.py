@@ -44,6 +44,7 @@ class Emulation:
     jitter_ms: float = 0.0
     crashes: tuple[Crash, ...] = field(default_factory=tuple)
     join_timeout_s: float = 60.0
+    lease_ms: int | None = None  # Zenoh lease: how soon a dead link is seen (default 10 s)
 
     def __post_init__(self) -> None:
         if not 0 <= self.loss < 1:
@@ -56,6 +57,8 @@ class Emulation:
             raise ConfigError(
                 f"'delay_ms' needs MEAN[,JITTER] >= 0: {self.delay_ms}, {self.jitter_ms}"
             )
+        if self.lease_ms is not None and not 100 <= self.lease_ms <= 600_000:
+            raise ConfigError(f"'lease_ms' must be in [100, 600000]: {self.lease_ms}")
         if self.join_timeout_s <= 0:
             raise ConfigError(f"'join_timeout_s' must be > 0: {self.join_timeout_s}")
         object.__setattr__(

@@ -439,7 +439,7 @@ def main_loop(
     listen: list[str], run_id: str, config: dict, emu: Emulation, log_path: str, metadata: dict
 ) -> dict:
     """Open the hub, run the environment to the end, close everything; returns the summary."""
-    session = bus.open_session(bus.make_config("router", listen=listen))
+    session = bus.open_session(bus.make_config("router", listen=listen, lease_ms=emu.lease_ms))
     try:
         with Recorder(log_path, metadata=metadata) as recorder:
             node = EnvironmentNode(session, run_id, config, emu, recorder)

@@ -47,6 +47,17 @@ def _parse_listen(text: str) -> tuple[str, int]:
     return match["host"], int(match["port"])
 
 
+LeaseOpt = Annotated[
+    int | None,
+    typer.Option(
+        min=100,
+        max=600_000,
+        help="Zenoh lease in ms: how soon a dead link (a cut cable) is seen; Zenoh's default is 10000.",
+        rich_help_panel=EMU,
+    ),
+]
+
+
 def up(
     robots: o.RobotsOpt = 30,
     algorithm: o.AlgorithmOpt = o.Algorithm.threshold,
@@ -134,6 +145,7 @@ def up(
             rich_help_panel=EMU,
         ),
     ] = 60.0,
+    lease_ms: LeaseOpt = None,
     quiet: Annotated[bool, typer.Option(help="No live progress display.")] = False,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
@@ -156,6 +168,7 @@ def up(
             delay_ms=mean,
             jitter_ms=jitter,
             join_timeout_s=join_timeout_s,
+            lease_ms=lease_ms,
             crashes=tuple(Crash.parse(c) for c in crash or ()),
         )
     except ConfigError as err:
@@ -210,6 +223,7 @@ def robot(
     ],
     run_id: Annotated[str, typer.Option(help="The run to join (printed by 'swarm up').")],
     ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
+    lease_ms: LeaseOpt = None,
 ) -> None:
     """Start robot processes on this machine for a run whose environment runs elsewhere."""
     from environment.bus import check_endpoint
@@ -223,7 +237,7 @@ def robot(
         robot_ids = parse_ids(ids)
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--ids'") from None
-    fleet = RobotFleet(connect, run_id)
+    fleet = RobotFleet(connect, run_id, lease_ms)
     fleet.start(robot_ids)
     print(
         f"started {len(robot_ids)} robots on {socket.gethostname()} for run {run_id} at {connect}",

@@ -67,7 +67,7 @@ def run_emulation(
     with tempfile.NamedTemporaryFile("w", suffix=".json", prefix="swarm-spec-", delete=False) as f:
         json.dump(spec, f)
     env = EnvironmentProcess(listen, run_id, f.name, str(log_path))
-    fleet = RobotFleet(connect, run_id)
+    fleet = RobotFleet(connect, run_id, emu.lease_ms)
     watcher = None
     interrupted = False
     try:

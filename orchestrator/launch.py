@@ -42,17 +42,17 @@ def _stop_forkserver() -> None:
             stop()
 
 
-def _robot_main(connect: str, run_id: str, robot: int) -> None:
+def _robot_main(connect: str, run_id: str, robot: int, lease_ms: int | None) -> None:
     from robot.node import run_robot
 
-    sys.exit(run_robot(connect, run_id, robot))
+    sys.exit(run_robot(connect, run_id, robot, lease_ms))
 
 
 class RobotFleet:
     """The robot processes this machine runs for one run."""
 
-    def __init__(self, connect: str, run_id: str) -> None:
-        self.connect, self.run_id = connect, run_id
+    def __init__(self, connect: str, run_id: str, lease_ms: int | None = None) -> None:
+        self.connect, self.run_id, self.lease_ms = connect, run_id, lease_ms
         self.processes: dict[int, multiprocessing.Process] = {}
 
     def start(self, ids: Iterable[int]) -> None:
@@ -60,7 +60,7 @@ class RobotFleet:
         for robot in ids:
             proc = ctx.Process(
                 target=_robot_main,
-                args=(self.connect, self.run_id, robot),
+                args=(self.connect, self.run_id, robot, self.lease_ms),
                 name=f"robot-{robot}",
                 daemon=False,
             )

@@ -15,10 +15,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--run-id", required=True, help="the run to join")
     parser.add_argument("--id", type=int, required=True, help="this robot's id (>= 0)")
+    parser.add_argument("--lease-ms", type=int, help="Zenoh lease: how soon a dead link is seen")
     args = parser.parse_args(argv)
     if args.id < 0:
         parser.error(f"--id must be >= 0: {args.id}")
-    return run_robot(args.connect, args.run_id, args.id)
+    return run_robot(args.connect, args.run_id, args.id, args.lease_ms)
 
 
 if __name__ == "__main__":

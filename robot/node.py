@@ -213,7 +213,7 @@ def _version() -> str:
         return "0+unknown"
 
 
-def run_robot(connect: str, run_id: str, robot: int) -> int:
+def run_robot(connect: str, run_id: str, robot: int, lease_ms: int | None = None) -> int:
     """The whole life of one robot process; returns its exit code."""
 
     def on_signal(signum, _frame):
@@ -224,7 +224,9 @@ def run_robot(connect: str, run_id: str, robot: int) -> int:
     session = None
     node = None
     try:
-        session = bus.open_session(bus.make_config("client", connect=[connect]), timeout_s=15.0)
+        session = bus.open_session(
+            bus.make_config("client", connect=[connect], lease_ms=lease_ms), timeout_s=15.0
+        )
         node = RobotNode(session, run_id, robot)
         node.run()
         return 0

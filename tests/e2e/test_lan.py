@@ -9,12 +9,15 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
+import time
 import uuid
+import warnings
 
 import pytest
 
-from orchestrator.logread import iter_messages
+from orchestrator.logread import TornLogWarning, iter_messages
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
 
@@ -58,7 +61,7 @@ def two_hosts():
         _ip("-n", robots, "addr", "add", f"{ROBOT_ADDR}/30", "dev", f"vr{tag}")
         _ip("-n", hub, "link", "set", f"vh{tag}", "up")
         _ip("-n", robots, "link", "set", f"vr{tag}", "up")
-        yield hub, robots
+        yield hub, robots, f"vr{tag}"
     finally:
         for ns in made:
             pids = subprocess.run(
@@ -70,7 +73,7 @@ def two_hosts():
 
 
 def test_robots_on_another_host_join_over_tcp(swarm, tmp_path, two_hosts):
-    hub, robots = two_hosts
+    hub, robots, _ = two_hosts
     logs = tmp_path / "logs"
     up = swarm.start(
         "up",
@@ -115,4 +118,79 @@ def test_robots_on_another_host_join_over_tcp(swarm, tmp_path, two_hosts):
         if m.data["kind"] == "join"
     ]
     assert sorted(j["robot"] for j in joins) == list(range(6))
+    assert not swarm.leftovers()
+
+
+def test_a_cut_link_is_seen_and_the_run_goes_on(swarm, tmp_path, two_hosts):
+    """`ip link set down` on the robots' host: the hub keeps ticking and logs them gone.
+
+    Measured here with --lease-ms 1000: two of the three robots are seen gone after 1.0 s,
+    the third after ~11 s (as with Zenoh's default 10 s lease); the bound below allows that.
+    """
+    hub, robots, link = two_hosts
+    logs = tmp_path / "logs"
+    path = logs / "cut.mcap"
+    up = swarm.start(
+        "up",
+        "--robots",
+        "3",
+        "--spawn",
+        "0",
+        "--listen",
+        f"{HUB_ADDR}:7447",
+        "--run-id",
+        "cut",
+        "--log-dir",
+        str(logs),
+        "--quiet",
+        "--json",
+        "--tick-ms",
+        "20",
+        "--max-ticks",
+        "100000",
+        "--arrivals",
+        "3",
+        "--arrival-decay",
+        "0",
+        "--lease-ms",
+        "1000",
+        netns=hub,
+    )
+    remote = swarm.start(
+        "robot",
+        "--connect",
+        f"tcp/{HUB_ADDR}:7447",
+        "--run-id",
+        "cut",
+        "--ids",
+        "0-2",
+        "--lease-ms",
+        "1000",
+        netns=robots,
+    )
+
+    def worlds() -> list[dict]:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TornLogWarning)
+            return [m.data for m in iter_messages(path, topics="/world")] if path.exists() else []
+
+    deadline = time.monotonic() + 60
+    while len(worlds()) < 30:
+        assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
+        time.sleep(0.2)
+    _ip("-n", robots, "link", "set", link, "down")
+    cut_tick = len(worlds())
+    deadline = time.monotonic() + 40
+    while worlds()[-1]["alive"] > 0:
+        assert time.monotonic() < deadline, "the cut link was never noticed"
+        time.sleep(0.2)
+    gone_tick = len(worlds())
+    os.killpg(up.pid, signal.SIGINT)
+    assert swarm.wait(up, timeout=60).returncode == 130
+    assert swarm.wait(remote, timeout=60).returncode == 0  # the robots leave by themselves
+    leaves = [m.data for m in iter_messages(path, topics="/fault") if m.data["kind"] == "leave"]
+    assert sorted(f["robot"] for f in leaves) == [0, 1, 2]
+    times = [m.log_time_ns for m in iter_messages(path, topics="/world")]
+    assert max(b - a for a, b in zip(times[cut_tick:], times[cut_tick + 1 :], strict=False)) < 0.5e9
+    assert gone_tick - cut_tick < 30 * 1000 / 20  # within 30 s of ticks at 20 ms
     assert not swarm.leftovers()
