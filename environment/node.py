@@ -49,7 +49,8 @@ class EnvironmentNode:
             self.seed, 0, Purpose.ARRIVAL, task=np.arange(self.n_tasks)
         )
         self._noise_keys = np.empty((0, self.n_tasks), dtype=np.uint64)
-        self.members: dict[int, dict] = {}  # id -> hello info
+        self.members: dict[int, dict] = {}  # id -> hello info, while a member
+        self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
         self.killed: set[int] = set()
         self.feedback: dict[int, tuple[int, int, int]] = {}  # id -> (tick, task, reward)
         self.sent: dict[int, dict[int, tuple]] = {}  # tick -> id -> (stimulus row, feedback)
@@ -146,7 +147,7 @@ class EnvironmentNode:
         if robot in self.killed:
             return
         if robot not in self.members:
-            self.members[robot] = {
+            self.joined[robot] = self.members[robot] = {
                 "pid": msg.pid,
                 "host": msg.host,
                 "version": msg.version,
@@ -391,6 +392,7 @@ class EnvironmentNode:
             summary = self.summary(cleared, wall, first_tick_ns)
             summary["interrupted"] = interrupted
             self.journal.write_now("/summary", summary)
+            self.journal.recorder.add_metadata("robots", self.joined)
             self.stop_robots()
             self.status("done", force=True, summary=summary)
         return summary

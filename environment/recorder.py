@@ -240,6 +240,14 @@ class Recorder:
             self._channel_ids[topic] = channel_id
         return channel_id
 
+    def add_metadata(self, name: str, data: dict) -> None:
+        """Write a metadata record (values that are not strings are JSON-encoded)."""
+        if self._closed:
+            raise ValueError(f"recorder for {self.path} is closed; open a new Recorder")
+        record = {str(k): _as_text(v) for k, v in data.items()}
+        with self._lock:
+            self._writer.add_metadata(name, record)
+
     def flush(self) -> None:
         """Finish the open chunk and hand it to the OS now (the flusher does it anyway)."""
         if not self._closed:
