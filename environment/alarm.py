@@ -11,6 +11,7 @@ its own deadline.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
@@ -52,6 +53,9 @@ class Alarm:
                 if due or self._poked:
                     self._deadline = None if due else self._deadline
                     self._poked = False
-                    self._publisher.put(b"")
+                    try:
+                        self._publisher.put(b"")
+                    except Exception as err:  # noqa: BLE001 - a dead alarm would hang the loop
+                        print(f"environment: alarm could not wake the loop: {err}", file=sys.stderr)
                     continue
                 self._cond.wait(None if self._deadline is None else self._deadline - now)
