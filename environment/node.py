@@ -14,7 +14,6 @@ from __future__ import annotations
 import collections
 import json
 import signal
-import socket
 import sys
 import time
 
@@ -72,7 +71,6 @@ class EnvironmentNode:
         self.pub_status = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "status"))
         self.obs_pubs: dict[int, zenoh.Publisher] = {}
         self._status_at = 0.0
-        self.started_ns = 0
 
     # --- helpers ------------------------------------------------------------------------------
 
@@ -431,10 +429,6 @@ class EnvironmentNode:
                 *self.obs_pubs.values(),
             )
         )
-
-
-def host_name() -> str:
-    return socket.gethostname()
 
 
 def main_loop(
