@@ -9,9 +9,12 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
+
+from orchestrator.logread import TornLogWarning, iter_messages
 
 SWARM = [sys.executable, "-m", "orchestrator.cli"]
 
@@ -35,6 +38,15 @@ def _descendants(pid: int) -> set[int]:
                 found.add(child)
                 todo.append(child)
     return found
+
+
+def live_worlds(path: Path) -> list[dict]:
+    """The /world records of a log still being written (torn until its run ends, as it should be)."""
+    if not path.exists():
+        return []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TornLogWarning)
+        return [m.data for m in iter_messages(path, topics="/world")]
 
 
 def _alive(pid: int) -> bool:

@@ -13,11 +13,11 @@ import signal
 import subprocess
 import time
 import uuid
-import warnings
 
 import pytest
 
-from orchestrator.logread import TornLogWarning, iter_messages
+from orchestrator.logread import iter_messages
+from tests.e2e.conftest import live_worlds
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
 
@@ -169,22 +169,17 @@ def test_a_cut_link_is_seen_and_the_run_goes_on(swarm, tmp_path, two_hosts):
         netns=robots,
     )
 
-    def worlds() -> list[dict]:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", TornLogWarning)
-            return [m.data for m in iter_messages(path, topics="/world")] if path.exists() else []
-
     deadline = time.monotonic() + 60
-    while len(worlds()) < 30:
+    while len(live_worlds(path)) < 30:
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.2)
     _ip("-n", robots, "link", "set", link, "down")
-    cut_tick = len(worlds())
+    cut_tick = len(live_worlds(path))
     deadline = time.monotonic() + 40
-    while worlds()[-1]["alive"] > 0:
+    while live_worlds(path)[-1]["alive"] > 0:
         assert time.monotonic() < deadline, "the cut link was never noticed"
         time.sleep(0.2)
-    gone_tick = len(worlds())
+    gone_tick = len(live_worlds(path))
     os.killpg(up.pid, signal.SIGINT)
     assert swarm.wait(up, timeout=60).returncode == 130
     assert swarm.wait(remote, timeout=60).returncode == 0  # the robots leave by themselves

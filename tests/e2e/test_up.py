@@ -17,7 +17,7 @@ from orchestrator.config import RunConfig
 from orchestrator.conformance import trace_differences
 from orchestrator.logread import TornLogWarning, iter_messages, read_metadata
 from robot.policy import PolicyParams
-from tests.e2e.conftest import _descendants
+from tests.e2e.conftest import _descendants, live_worlds
 
 pytestmark = pytest.mark.slow
 
@@ -199,10 +199,7 @@ def test_ctrl_c_stops_cleanly_and_leaves_a_readable_log(swarm, tmp_path):
     path = tmp_path / "logs" / "stopped.mcap"
     while time.monotonic() < deadline:
         swarm.seen |= _descendants(proc.pid)
-        with warnings.catch_warnings():  # the log is being written: torn, as it should be
-            warnings.simplefilter("ignore", TornLogWarning)
-            ticks = sum(1 for _ in iter_messages(path, topics=["/world"])) if path.exists() else 0
-        if ticks >= 10:
+        if len(live_worlds(path)) >= 10:
             break
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
@@ -242,14 +239,9 @@ def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
     )
     path = logs / "churn.mcap"
 
-    def world_ticks() -> list[dict]:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", TornLogWarning)
-            return [m.data for m in iter_messages(path, topics="/world")] if path.exists() else []
-
     def wait_for(predicate, what: str) -> None:
         deadline = time.monotonic() + 60
-        while not predicate(world_ticks()):
+        while not predicate(live_worlds(path)):
             swarm.seen |= _descendants(up.pid)
             assert time.monotonic() < deadline and up.poll() is None, f"never saw {what}"
             time.sleep(0.2)
@@ -302,10 +294,8 @@ def test_a_killed_orchestrator_takes_its_run_down_cleanly(swarm, tmp_path):
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         swarm.seen |= _descendants(proc.pid)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", TornLogWarning)
-            if path.exists() and sum(1 for _ in iter_messages(path, topics="/world")) >= 5:
-                break
+        if len(live_worlds(path)) >= 5:
+            break
         time.sleep(0.2)
     swarm.seen |= _descendants(proc.pid)
     proc.kill()  # the orchestrator only; its children are on their own now
