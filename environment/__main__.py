@@ -22,6 +22,11 @@ from environment.node import main_loop, print_summary
 
 
 def _interrupt(signum, _frame):
+    # One-shot: Ctrl-C in a terminal reaches the environment twice (from the process group,
+    # then from the orchestrator), and a second KeyboardInterrupt landing while the first
+    # unwinds would cut the summary and the log's end short.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
