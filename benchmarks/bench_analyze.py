@@ -30,7 +30,7 @@ from mcap.reader import make_reader  # noqa: E402
 from environment.world import WorldParams  # noqa: E402
 from orchestrator import analysis  # noqa: E402
 from orchestrator.config import RunConfig  # noqa: E402
-from orchestrator.simlog import write_sim_log  # noqa: E402
+from orchestrator.sim.log import write_sim_log  # noqa: E402
 from robot.policy import PolicyParams  # noqa: E402
 
 

@@ -106,7 +106,7 @@ def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
     import shutil
     import tempfile
 
-    from orchestrator.logread import iter_messages
+    from orchestrator.analysis.logread import iter_messages
 
     total = warmup + ticks
     load = robots * total

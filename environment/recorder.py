@@ -7,7 +7,7 @@ their ``tolist()``) with the times they want recorded.
 
 Crash safety: a daemon thread finishes the open chunk and flushes it to the OS at
 least every ``flush_s`` seconds, so a SIGKILLed run loses at most that much; the
-torn file is read and rewritten by `orchestrator.logread`. No fsync: surviving a
+torn file is read and rewritten by `orchestrator.analysis.logread`. No fsync: surviving a
 killed process needs only the page cache, not the disk.
 """
 

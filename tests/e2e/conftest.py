@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.logread import TornLogWarning, iter_messages
+from orchestrator.analysis.logread import TornLogWarning, iter_messages
 
 SWARM = [sys.executable, "-m", "orchestrator.cli"]
 

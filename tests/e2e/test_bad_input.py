@@ -13,7 +13,7 @@ import zenoh
 
 from environment import bus
 from environment import protocol as wire
-from orchestrator.logread import iter_messages
+from orchestrator.analysis.logread import iter_messages
 
 
 @pytest.mark.parametrize(

@@ -16,7 +16,7 @@ import uuid
 
 import pytest
 
-from orchestrator.logread import iter_messages
+from orchestrator.analysis.logread import iter_messages
 from tests.e2e.conftest import live_worlds
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]

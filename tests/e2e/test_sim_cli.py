@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-from orchestrator.logread import iter_messages, read_metadata
+from orchestrator.analysis.logread import iter_messages, read_metadata
 
 CONTRACT = {
     "algorithm",

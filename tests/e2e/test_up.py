@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from environment.world import WorldParams
+from orchestrator.analysis.conformance import trace_differences
+from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
 from orchestrator.config import RunConfig
-from orchestrator.conformance import trace_differences
-from orchestrator.logread import TornLogWarning, iter_messages, read_metadata
 from robot.policy import PolicyParams
 from tests.e2e.conftest import _descendants, live_worlds
 

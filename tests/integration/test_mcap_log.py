@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from environment.recorder import Recorder
-from orchestrator.logread import (
+from orchestrator.analysis.logread import (
     LogError,
     LogMessage,
     TornLogWarning,

@@ -11,11 +11,12 @@ import pytest
 
 from environment.recorder import Recorder
 from environment.world import WorldParams
-from orchestrator import analysis, delivery
+from orchestrator import analysis
+from orchestrator.analysis import delivery, measures, runlog
+from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages, recover
 from orchestrator.config import RunConfig
-from orchestrator.logread import LogError, TornLogWarning, iter_messages, recover
 from orchestrator.sim import simulate
-from orchestrator.simlog import write_sim_log
+from orchestrator.sim.log import write_sim_log
 from orchestrator.stats import contrast, proportion, welch
 from robot.policy import PolicyParams
 
@@ -201,7 +202,7 @@ def _msg(topic, data):
 def test_message_counts_and_staleness_of_an_emulated_run():
     run = analysis.RunLog("x.mcap", {"source": "emulator"}, config(robots=2))
     c = "/robot/{}/choice"
-    analysis.collect(
+    runlog.collect(
         run,
         [
             _msg(
@@ -306,20 +307,20 @@ def test_message_counts_and_staleness_of_an_emulated_run():
     assert stale["ticks_mean"] == 0.5 and stale["ticks_max"] == 1
     assert stale["delay_ms_mean"] == 4.0 and stale["late_fraction"] == 0.5
     # a switch needs a counted choice: robot 0 worked 1 then 2 (the dropped one does not count)
-    assert analysis.switches_per_robot(run, until_tick=10) == 1 / 2
+    assert measures.switches_per_robot(run, until_tick=10) == 1 / 2
 
 
 def test_switches_ignore_idle_ticks():
-    assert analysis.switches([0, 0, -1, 0, 1, -1, -1, 1, 2]) == 2
-    assert analysis.switches([-1, -1]) == 0
+    assert measures.switches([0, 0, -1, 0, 1, -1, -1, 1, 2]) == 2
+    assert measures.switches([-1, -1]) == 0
 
 
 def test_clearing_waits_for_the_last_arrival():
     cfg = config(arrivals=(3.0,))  # lambda = 3 - t: arrivals until tick 2
     ticks = np.arange(5)
     loads = np.array([[0, 0, 0, 0], [1, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]])
-    assert analysis.clearing(cfg, ticks, loads) == (True, 3)
-    assert analysis.clearing(cfg, ticks[:2], loads[:2]) == (False, 2)
+    assert measures.clearing(cfg, ticks, loads) == (True, 3)
+    assert measures.clearing(cfg, ticks[:2], loads[:2]) == (False, 2)
 
 
 def test_curves_pad_runs_to_the_longest():

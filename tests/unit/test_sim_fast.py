@@ -289,16 +289,16 @@ def test_the_policy_updates_are_the_textbook_formulas_bit_for_bit(sigma, seed):
 
 
 def test_a_failing_worker_process_is_reported(monkeypatch):
-    from orchestrator import sim
+    from orchestrator.sim import batch
 
-    step = sim._Chunk.step
+    step = batch.Chunk.step
 
     def broken(chunk, tick):
         if chunk.rows[0] >= 2 and tick == 3:  # only the second worker's block
             raise ValueError("boom in the child")
         step(chunk, tick)
 
-    monkeypatch.setattr(sim._Chunk, "step", broken)
+    monkeypatch.setattr(batch.Chunk, "step", broken)
     cfg = config("threshold", "max", 0.0, False, 3, 4, 1, 50)
     with pytest.raises(RuntimeError, match="boom in the child"):
         simulate(cfg, workers=2, processes=True, chunk_cells=12)

@@ -9,28 +9,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import platform
 import signal
 import socket
 import tempfile
 import time
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from environment import bus
 from environment.emulation import Emulation
 from orchestrator.config import RunConfig
-from orchestrator.launch import EnvironmentProcess, RobotFleet, send_signal
-
-
-def _versions() -> dict:
-    found = {"python": platform.python_version()}
-    for name in ("swarm", "eclipse-zenoh", "numpy", "msgpack", "mcap"):
-        try:
-            found[name] = version(name)
-        except PackageNotFoundError:
-            found[name] = "unknown"
-    return found
+from orchestrator.emulate.launch import EnvironmentProcess, RobotFleet, send_signal
+from orchestrator.provenance import versions
 
 
 def run_emulation(
@@ -56,7 +45,7 @@ def run_emulation(
         "emulation": emu.to_dict(),
         "run_id": run_id,
         "seed": cfg.seed,
-        "versions": _versions(),
+        "versions": versions(),
         "host": socket.gethostname(),
         "listen": listen,
         "mode": "lockstep" if emu.lockstep else "async",
@@ -72,7 +61,7 @@ def run_emulation(
     interrupted = False
     try:
         fleet.start(range(spawn))
-        from orchestrator.live import Watcher
+        from orchestrator.emulate.live import Watcher
 
         watcher = Watcher(connect, run_id, hub_alive=lambda: env.poll() is None)
         _watch(env, watcher, run_id, cfg, live)
@@ -109,7 +98,7 @@ def _watch(env: EnvironmentProcess, watcher, run_id: str, cfg: RunConfig, live: 
         return
     from rich.live import Live
 
-    from orchestrator.live import render
+    from orchestrator.emulate.live import render
 
     initial = list(cfg.world.loads)
     with Live(render(run_id, None, 0.0, initial), refresh_per_second=8) as view:

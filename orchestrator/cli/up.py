@@ -15,7 +15,7 @@ import typer
 
 from environment.emulation import Crash, Emulation
 from environment.errors import ConfigError
-from orchestrator import options as o
+from orchestrator.cli import options as o
 
 EMU = "Emulation"
 _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
@@ -193,7 +193,7 @@ def up(
             f"{log_path} exists already; pick another --run-id or --log-dir",
             param_hint="'--run-id'",
         )
-    from orchestrator.emulate import run_emulation
+    from orchestrator.emulate.run import run_emulation
 
     summary = run_emulation(
         cfg,
@@ -208,7 +208,7 @@ def up(
     if json_out:
         print(json.dumps(summary))
     else:
-        from orchestrator.report import print_up_summary
+        from orchestrator.cli.summaries import print_up_summary
 
         print_up_summary(summary)
     if summary.get("interrupted"):
@@ -227,7 +227,7 @@ def robot(
 ) -> None:
     """Start robot processes on this machine for a run whose environment runs elsewhere."""
     from environment.bus import check_endpoint
-    from orchestrator.launch import RobotFleet, parse_ids
+    from orchestrator.emulate.launch import RobotFleet, parse_ids
 
     try:
         check_endpoint(connect, "connect")

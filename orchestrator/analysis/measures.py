@@ -1,30 +1,27 @@
-"""Post-hoc analysis of run logs: from the MCAP log contract to the measures of MODEL.md.
+"""The measures of MODEL.md from a run's log, as plain, JSON-ready values.
 
-The simulator's logs (``swarm sim --out``) and the emulator's (``swarm up``) are
-read the same way: :func:`read_run` folds one log's messages into a
-:class:`RunLog` in a single pass, and :func:`run_measures` turns that into the
-measures as plain, JSON-ready values. Everything but the reading is a pure
-function of the decoded messages. Imports no Zenoh and no matplotlib.
+:func:`run_measures` turns a :class:`orchestrator.analysis.runlog.RunLog` into
+every measure of one run; :func:`aggregate` gives their mean and 95% interval
+over runs. Pure functions of the decoded messages, apart from the oracle's
+makespan (a simulated reference run).
 
-The counting rules are the batch simulator's (orchestrator/sim.py, ``_tally``):
-work = robots on a task - wasted; a *switch* is taking up a task different from
-the last task worked on, idle ticks ignored; only choices that counted for a tick
-(in time, or late) are work.
+The counting rules are the batch simulator's (``orchestrator/sim/batch.py``,
+``Chunk._tally``): work = robots on a task - wasted; a *switch* is taking up a
+task different from the last task worked on, idle ticks ignored; only choices
+that counted for a tick (in time, or late) are work.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import warnings
 from collections.abc import Iterable
-from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
+from orchestrator.analysis.delivery import message_counts, staleness
+from orchestrator.analysis.runlog import COUNTED, RunLog
 from orchestrator.config import RunConfig
-from orchestrator.logread import LogError, TornLogWarning, iter_messages, read_metadata
+from orchestrator.stats import summarize
 
 # Per-run scalar measures, in display order: (key, label, lower is better)
 MEASURES = (
@@ -37,7 +34,6 @@ MEASURES = (
     ("idle_ticks", "idle (robot-ticks)", None),
     ("switches_per_robot", "switches per robot", True),
 )
-COUNTED = ("in_time", "late")  # the choices that were work for a tick
 EMULATED_MEASURES = (
     ("lost", "messages lost", True),
     ("delayed", "messages delayed", True),
@@ -45,141 +41,6 @@ EMULATED_MEASURES = (
     ("staleness_ticks", "staleness (ticks)", True),
     ("delay_ms", "injected delay per choice (ms)", True),
 )
-
-
-@dataclass
-class RunLog:
-    """What one run's log holds, gathered in one pass (lists in file order)."""
-
-    path: str
-    metadata: dict
-    config: RunConfig
-    world: list[dict] = field(default_factory=list)
-    choices: dict[int, list[tuple[int, int, str, int]]] = field(default_factory=dict)
-    states: dict[int, dict] = field(default_factory=dict)  # the last one per robot
-    faults: list[dict] = field(default_factory=list)
-    summary: dict | None = None
-    torn: str | None = None  # the TornLogWarning's text, if the log was torn
-
-    @property
-    def source(self) -> str:
-        return self.metadata.get("source", "unknown")
-
-    @property
-    def emulated(self) -> bool:
-        return self.source == "emulator"
-
-
-def run_metadata(path: str | os.PathLike) -> tuple[dict, RunConfig]:
-    """The decoded `run` metadata record and the run's configuration; LogError if none."""
-    raw = read_metadata(path).get("run", {})
-    meta = {k: _decoded(v) for k, v in raw.items()}
-    if "config" not in meta and isinstance(meta.get("run"), dict):
-        meta = meta["run"]  # logs written by an early `swarm sim --out` nested the record
-    if not isinstance(meta.get("config"), dict):
-        raise LogError(
-            f"{os.fspath(path)} has no run configuration in its metadata: "
-            "pass a log written by `swarm up` or `swarm sim --out`"
-        )
-    try:
-        return meta, RunConfig.from_dict(meta["config"])
-    except (TypeError, ValueError, KeyError) as err:
-        raise LogError(f"{os.fspath(path)}: its run configuration is unreadable: {err}") from None
-
-
-def _decoded(text: str):
-    try:
-        return json.loads(text)
-    except (TypeError, ValueError):
-        return text
-
-
-def read_run(path: str | os.PathLike) -> RunLog:
-    """Read a run log; LogError for a path that is no run log.
-
-    A torn log is read up to its last complete message: ``torn`` holds the
-    TornLogWarning's text, and the warning is raised as well.
-    """
-    meta, cfg = run_metadata(path)
-    run = RunLog(os.fspath(path), meta, cfg)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", TornLogWarning)
-        collect(run, iter_messages(path, decode=False))
-    for w in caught:  # pass every warning on; keep the tear's text with the run
-        if issubclass(w.category, TornLogWarning):
-            run.torn = str(w.message)
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    if not run.world:
-        raise LogError(
-            f"{run.path} has no /world messages: its run stopped before its first tick, "
-            "or it is not a swarm run log; rerun it"
-        )
-    return run
-
-
-def collect(run: RunLog, messages: Iterable) -> RunLog:
-    """Fold log messages (topic, ..., data) into ``run``: the one hot loop.
-
-    ``data`` is a decoded dict or the raw JSON bytes (``iter_messages(decode=False)``);
-    raw payloads are decoded only where needed: observations never, states only the
-    last one per robot.
-    """
-    world, faults, choices = run.world, run.faults, run.choices
-    last_state: dict[int, object] = {}
-    kinds: dict[str, tuple[str, int]] = {}
-    loads = json.loads
-    for topic, _, _, data in messages:
-        kind = kinds.get(topic)
-        if kind is None:
-            kind = kinds[topic] = _kind(topic)
-        what = kind[0]
-        if what == "choice":
-            if not isinstance(data, dict):
-                data = loads(data)
-            tick = data["tick"]
-            if len(data) == 3:  # tick, task, in_time: the simulator's, always counted
-                status = "in_time" if data["in_time"] else "dropped"
-            else:
-                status = _status(data)
-            choices.setdefault(kind[1], []).append(
-                (tick, data["task"], status, data.get("counted_tick", tick))
-            )
-        elif what == "state":
-            last_state[kind[1]] = data
-        elif what == "world":
-            world.append(data if isinstance(data, dict) else loads(data))
-        elif what == "fault":
-            faults.append(data if isinstance(data, dict) else loads(data))
-        elif what == "summary":
-            run.summary = data if isinstance(data, dict) else loads(data)
-    for robot, data in last_state.items():
-        run.states[robot] = data if isinstance(data, dict) else loads(data)
-    return run
-
-
-def _status(choice: dict) -> str:
-    """How a logged choice counted: in_time, late, dropped, or lost (never sent)."""
-    if choice.get("lost"):
-        return "lost"
-    if choice.get("dropped"):
-        return "dropped"
-    if choice.get("late"):
-        return "late"
-    return "in_time" if choice.get("in_time", True) else "dropped"
-
-
-def _kind(topic: str) -> tuple[str, int]:
-    if topic.startswith("/robot/"):
-        parts = topic.split("/")
-        if len(parts) == 4 and parts[2].isdigit():
-            return parts[3], int(parts[2])
-        return "other", -1
-    return {"/world": ("world", -1), "/fault": ("fault", -1), "/summary": ("summary", -1)}.get(
-        topic, ("other", -1)
-    )
-
-
-# --- measures --------------------------------------------------------------------------------
 
 
 def series(run: RunLog) -> dict[str, np.ndarray]:
@@ -282,7 +143,7 @@ def policy_summary(run: RunLog) -> dict:
 @lru_cache(maxsize=256)
 def oracle_makespan(cfg: RunConfig) -> float | None:
     """The oracle's makespan for this configuration and seed (run 0: the same arrivals)."""
-    from orchestrator.sim import simulate
+    from orchestrator.sim import simulate  # the simulator's start-up only when asked
 
     result = simulate(cfg.with_(algorithm="oracle", runs=1))
     return float(result.makespan[0]) if result.cleared[0] else None
@@ -322,8 +183,6 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
         "policy": policy_summary(run),
     }
     if run.emulated:
-        from orchestrator.delivery import message_counts, staleness
-
         msgs, stale = message_counts(run), staleness(run)
         out["messages"], out["staleness"] = msgs, stale
         total = msgs["total"]
@@ -345,8 +204,6 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
 
 def aggregate(runs: list[dict]) -> dict:
     """The mean, std and 95% interval over runs of every scalar measure (None values left out)."""
-    from orchestrator.stats import summarize
-
     keys = [k for k, _, _ in MEASURES]
     if any(r["source"] == "emulator" for r in runs):
         keys += [k for k, _, _ in EMULATED_MEASURES]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orchestrator.experiment import NAMES, Outcome, Setting
+from orchestrator.experiments.paper import NAMES, Outcome, Setting
 from orchestrator.stats import contrast, proportion
 
 CLAIMS = {

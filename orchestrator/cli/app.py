@@ -32,15 +32,15 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator import cmd_analyze, cmd_experiment, cmd_sim, cmd_up
+    from orchestrator.cli import analyze, experiment, sim, up
 
-    app.command("sim")(cmd_sim.sim)
-    app.command("up")(cmd_up.up)
-    app.command("robot")(cmd_up.robot)
-    app.command("analyze")(cmd_analyze.analyze)
-    app.command("compare")(cmd_analyze.compare)
-    app.add_typer(cmd_analyze.log_app, name="log")
-    app.add_typer(cmd_experiment.app, name="experiment")
+    app.command("sim")(sim.sim)
+    app.command("up")(up.up)
+    app.command("robot")(up.robot)
+    app.command("analyze")(analyze.analyze)
+    app.command("compare")(analyze.compare)
+    app.add_typer(analyze.log_app, name="log")
+    app.add_typer(experiment.app, name="experiment")
 
 
 _register()

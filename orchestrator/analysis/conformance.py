@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.analysis.logread import iter_messages
 from orchestrator.config import RunConfig
-from orchestrator.logread import iter_messages
 from orchestrator.sim import TickRecord, simulate
 
 

@@ -1,4 +1,4 @@
-"""The paper's experiments: the grid, running it (simulator or emulator), results.csv, figures.
+"""The paper's experiments: the grid and running it, in the simulator or the emulator.
 
 A *setting* is one cell of the grid (algorithm, selection, noise, static or
 dynamic with lambda0); it is run ``runs`` times. Repetition r of every setting
@@ -6,13 +6,13 @@ uses seed ``seed + r``, run 0 of that seed: what the lockstep emulator does for
 that seed, so ``--emulate`` reproduces the simulated experiment run for run,
 and the settings share their random numbers (thresholds drawn at start, noise).
 
-The claims and REPORT.md are in :mod:`orchestrator.claims`; the drawing in
-:mod:`orchestrator.plots`. Imports no Zenoh unless asked to emulate.
+results.csv and the figures are written by :mod:`orchestrator.experiments.results`, the
+claims by :mod:`orchestrator.experiments.claims`, REPORT.md by
+:mod:`orchestrator.experiments.report`. Imports no Zenoh unless asked to emulate.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -22,7 +22,6 @@ import numpy as np
 
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
-from orchestrator.stats import summarize
 from robot.policy import PolicyParams
 
 ALGORITHMS = ("threshold", "automata")
@@ -192,7 +191,7 @@ def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) ->
     """Every setting in the process emulator (lockstep), one run at a time, then its logs."""
     from environment.emulation import Emulation
     from orchestrator import analysis
-    from orchestrator.emulate import run_emulation
+    from orchestrator.emulate.run import run_emulation
 
     log_dir.mkdir(parents=True, exist_ok=True)
     outcomes = []
@@ -246,90 +245,3 @@ def _outcome_of_logs(setting: Setting, runs: list[dict]) -> Outcome:
         curves=loads,
         robots_on=robots,
     )
-
-
-# --- results.csv -----------------------------------------------------------------------------
-
-COLUMNS = tuple(
-    ["algorithm", "selection", "noise", "mode", "lambda0", "runs", "cleared"]
-    + ["makespan_mean", "makespan_std", "makespan_ci95_lo", "makespan_ci95_hi", "optimum"]
-    + ["ratio", "work", "wasted", "idle", "switches", "final_load"]
-)
-
-
-def row(o: Outcome) -> dict:
-    """One configuration's measures (means over its runs; makespan of an uncleared run:
-    the ticks it ran, a lower bound)."""
-    m = summarize(o.makespan)
-    optimum = float(np.nanmean(o.optimum)) if np.isfinite(o.optimum).any() else None
-    s = o.setting
-    return {
-        "algorithm": s.algorithm,
-        "selection": s.selection,
-        "noise": s.noise,
-        "mode": s.mode,
-        "lambda0": s.lambda0,
-        "runs": len(o.makespan),
-        "cleared": float(np.mean(o.cleared)),
-        "makespan_mean": m["mean"],
-        "makespan_std": m["std"],
-        "makespan_ci95_lo": m["ci95"][0],
-        "makespan_ci95_hi": m["ci95"][1],
-        "optimum": optimum,
-        "ratio": m["mean"] / optimum if optimum else None,
-        "work": float(np.mean(o.work)),
-        "wasted": float(np.mean(o.wasted)),
-        "idle": float(np.mean(o.idle)),
-        "switches": float(np.mean(o.switches)),
-        "final_load": float(o.final_loads.sum(axis=1).mean()),
-    }
-
-
-def write_csv(outcomes: Sequence[Outcome], path: Path) -> Path:
-    with open(path, "w", newline="") as f:
-        out = csv.DictWriter(f, fieldnames=COLUMNS)
-        out.writeheader()
-        for o in outcomes:
-            out.writerow({k: _cell(v) for k, v in row(o).items()})
-    return path
-
-
-def _cell(value):
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return "" if value is None else value
-
-
-# --- figures ---------------------------------------------------------------------------------
-
-
-def write_figures(outcomes: Sequence[Outcome], out_dir: Path, runs_label: str) -> list[Path]:
-    """fig4..fig7 (those the grid has data for): rows rule (x lambda0), columns noise."""
-    from orchestrator.plots import plot_grid
-
-    written = []
-    for name, (algorithm, dynamic) in FIGURES.items():
-        mine = [
-            o
-            for o in outcomes
-            if o.setting.algorithm == algorithm and (o.setting.lambda0 > 0) == dynamic
-        ]
-        if not mine:
-            continue
-        rows, cols, panels, notes = [], [], {}, {}
-        for o in sorted(mine, key=lambda o: (o.setting.selection, o.setting.lambda0)):
-            s = o.setting
-            rlabel = s.selection + (f"\nλ0 = {s.lambda0:g}" if dynamic else "")
-            clabel = f"noise {s.noise:g}"
-            rows += [rlabel] if rlabel not in rows else []
-            cols += [clabel] if clabel not in cols else []
-            panels[(rlabel, clabel)] = o.curves
-            m = summarize(o.makespan)
-            notes[(rlabel, clabel)] = f"makespan {m['mean']:.0f} ± {m['std']:.0f}" + (
-                "" if o.cleared.all() else f"\n{int((~o.cleared).sum())} not cleared"
-            )
-        cols.sort(key=lambda c: float(c.split()[-1]))
-        kind = "dynamic Poisson arrivals (alpha 1)" if dynamic else "static loads"
-        title = f"{name}: {NAMES[algorithm]} ({algorithm}), {kind}, {runs_label}"
-        written.append(plot_grid(panels, rows, cols, out_dir / f"{name}.png", title, notes))
-    return written

@@ -11,7 +11,8 @@ from typing import Annotated
 
 import typer
 
-from orchestrator import experiment as ex
+from orchestrator.experiments import paper as ex
+from orchestrator.experiments import results
 
 app = typer.Typer(help="Reproduce published experiments.", no_args_is_help=True)
 
@@ -92,9 +93,9 @@ def paper(
         raise typer.BadParameter(
             f"cannot create {out}: {err.strerror}", param_hint="'--out'"
         ) from None
-    from orchestrator import claims as cl
-    from orchestrator.paper_report import report
-    from orchestrator.report_analysis import print_claims
+    from orchestrator.cli.tables import print_claims
+    from orchestrator.experiments import claims as cl
+    from orchestrator.experiments.report import report
 
     started = time.perf_counter()
     try:
@@ -104,8 +105,8 @@ def paper(
         raise typer.Exit(1) from None
     wall_s = time.perf_counter() - started
     label = f"{robots} robots, {runs} runs" + (", emulated" if emulate else "")
-    figures = ex.write_figures(outcomes, out, label)
-    ex.write_csv(outcomes, out / "results.csv")
+    figures = results.write_figures(outcomes, out, label)
+    results.write_csv(outcomes, out / "results.csv")
     found = cl.evaluate(outcomes, max_ticks)
     header = {
         "command": "swarm " + shlex.join(sys.argv[1:])

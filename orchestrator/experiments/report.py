@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from orchestrator.claims import Claim
-from orchestrator.experiment import NAMES, Outcome, row
+from orchestrator.experiments.claims import Claim
+from orchestrator.experiments.paper import NAMES, Outcome
+from orchestrator.experiments.results import row
 
 
 def _table(columns: Sequence[str], rows: Sequence[Sequence]) -> str:

@@ -9,9 +9,9 @@ from typing import Annotated
 
 import typer
 
-from orchestrator import options as o
+from orchestrator.cli import options as o
 from orchestrator.sim import simulate
-from orchestrator.summary import sim_summary
+from orchestrator.sim.summary import sim_summary
 
 
 def sim(
@@ -49,7 +49,7 @@ def sim(
         )
     started = time.perf_counter()
     if out is not None:
-        from orchestrator.simlog import write_sim_log
+        from orchestrator.sim.log import write_sim_log
 
         result = write_sim_log(cfg, out)
     else:
@@ -61,6 +61,6 @@ def sim(
     if json_out:
         print(json.dumps(summary))
     else:
-        from orchestrator.report import print_sim_summary
+        from orchestrator.cli.summaries import print_sim_summary
 
         print_sim_summary(summary, out)

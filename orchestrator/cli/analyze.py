@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 
 from orchestrator import analysis
-from orchestrator.logread import LogError, TornLogWarning
+from orchestrator.analysis.logread import LogError, TornLogWarning
 
 log_app = typer.Typer(help="Run log tools.", no_args_is_help=True)
 
@@ -84,7 +84,7 @@ def analyze(
     runs = analyse_paths(paths)
     result = {"n": len(runs), "runs": runs, "mean": analysis.aggregate(runs)}
     if plot is not None:
-        from orchestrator.plots import plot_runs
+        from orchestrator.analysis.plots import plot_runs
 
         loads, robots = analysis.curves(runs)
         first = runs[0]
@@ -94,7 +94,7 @@ def analyze(
     if json_out:
         print(json.dumps(result))
         return
-    from orchestrator.report_analysis import print_analysis
+    from orchestrator.cli.tables import print_analysis
 
     print_analysis(result)
 
@@ -137,7 +137,7 @@ def compare(
     if json_out:
         print(json.dumps(result))
         return
-    from orchestrator.report_analysis import print_comparison
+    from orchestrator.cli.tables import print_comparison
 
     print_comparison(result)
 
@@ -160,7 +160,7 @@ def recover(
     force: Annotated[bool, typer.Option("--force", help="Replace DST if it exists.")] = False,
 ) -> None:
     """Rewrite a run log cut short (a killed run, no footer) as a valid indexed MCAP file."""
-    from orchestrator.logread import recover as rewrite
+    from orchestrator.analysis.logread import recover as rewrite
 
     try:
         count = rewrite(src, dst, overwrite=force)

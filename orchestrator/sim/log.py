@@ -17,7 +17,7 @@ import numpy as np
 from environment import records
 from environment.recorder import Recorder
 from orchestrator.config import RunConfig
-from orchestrator.emulate import _versions
+from orchestrator.provenance import versions
 from orchestrator.sim import SimResult, TickRecord, simulate
 from robot import policy as core
 
@@ -31,7 +31,7 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
         "config": cfg.to_dict(),
         "seed": cfg.seed,
         "source": "simulator",
-        "versions": _versions(),
+        "versions": versions(),
         "host": socket.gethostname(),
         "started_ns": start_ns,
     }

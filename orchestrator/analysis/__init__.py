@@ -1,0 +1,37 @@
+"""Post-hoc analysis of run logs: reading MCAP logs back (torn ones too), the measures, plots.
+
+Owns logread, runlog, measures, delivery, conformance and plots. May import the
+core, ``orchestrator.config``/``stats`` and the simulator (for the oracle's
+reference); never the emulator's launcher or the CLI. Imports no Zenoh.
+"""
+
+from orchestrator.analysis.logread import (
+    LogError,
+    TornLogWarning,
+    iter_messages,
+    read_metadata,
+    recover,
+)
+from orchestrator.analysis.measures import (
+    EMULATED_MEASURES,
+    MEASURES,
+    aggregate,
+    curves,
+    run_measures,
+)
+from orchestrator.analysis.runlog import RunLog, read_run
+
+__all__ = [
+    "EMULATED_MEASURES",
+    "MEASURES",
+    "LogError",
+    "RunLog",
+    "TornLogWarning",
+    "aggregate",
+    "curves",
+    "iter_messages",
+    "read_metadata",
+    "read_run",
+    "recover",
+    "run_measures",
+]

@@ -1,0 +1,6 @@
+"""The process emulator's launcher: one run from start to end (environment, robots, live view).
+
+Owns launch (processes), run (one emulated run and its summary) and live (the
+watcher). May import the core (the environment's bus and settings), ``orchestrator.config``,
+``provenance`` and the simulator (the oracle's reference); never the analysis or the CLI.
+"""

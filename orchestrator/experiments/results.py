@@ -1,0 +1,98 @@
+"""An experiment's outputs: results.csv (one row per setting) and the paper's figures 4-7."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.experiments.paper import FIGURES, NAMES, Outcome
+from orchestrator.stats import summarize
+
+# --- results.csv -----------------------------------------------------------------------------
+
+COLUMNS = tuple(
+    ["algorithm", "selection", "noise", "mode", "lambda0", "runs", "cleared"]
+    + ["makespan_mean", "makespan_std", "makespan_ci95_lo", "makespan_ci95_hi", "optimum"]
+    + ["ratio", "work", "wasted", "idle", "switches", "final_load"]
+)
+
+
+def row(o: Outcome) -> dict:
+    """One configuration's measures (means over its runs; makespan of an uncleared run:
+    the ticks it ran, a lower bound)."""
+    m = summarize(o.makespan)
+    optimum = float(np.nanmean(o.optimum)) if np.isfinite(o.optimum).any() else None
+    s = o.setting
+    return {
+        "algorithm": s.algorithm,
+        "selection": s.selection,
+        "noise": s.noise,
+        "mode": s.mode,
+        "lambda0": s.lambda0,
+        "runs": len(o.makespan),
+        "cleared": float(np.mean(o.cleared)),
+        "makespan_mean": m["mean"],
+        "makespan_std": m["std"],
+        "makespan_ci95_lo": m["ci95"][0],
+        "makespan_ci95_hi": m["ci95"][1],
+        "optimum": optimum,
+        "ratio": m["mean"] / optimum if optimum else None,
+        "work": float(np.mean(o.work)),
+        "wasted": float(np.mean(o.wasted)),
+        "idle": float(np.mean(o.idle)),
+        "switches": float(np.mean(o.switches)),
+        "final_load": float(o.final_loads.sum(axis=1).mean()),
+    }
+
+
+def write_csv(outcomes: Sequence[Outcome], path: Path) -> Path:
+    with open(path, "w", newline="") as f:
+        out = csv.DictWriter(f, fieldnames=COLUMNS)
+        out.writeheader()
+        for o in outcomes:
+            out.writerow({k: _cell(v) for k, v in row(o).items()})
+    return path
+
+
+def _cell(value):
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return "" if value is None else value
+
+
+# --- figures ---------------------------------------------------------------------------------
+
+
+def write_figures(outcomes: Sequence[Outcome], out_dir: Path, runs_label: str) -> list[Path]:
+    """fig4..fig7 (those the grid has data for): rows rule (x lambda0), columns noise."""
+    from orchestrator.analysis.plots import plot_grid
+
+    written = []
+    for name, (algorithm, dynamic) in FIGURES.items():
+        mine = [
+            o
+            for o in outcomes
+            if o.setting.algorithm == algorithm and (o.setting.lambda0 > 0) == dynamic
+        ]
+        if not mine:
+            continue
+        rows, cols, panels, notes = [], [], {}, {}
+        for o in sorted(mine, key=lambda o: (o.setting.selection, o.setting.lambda0)):
+            s = o.setting
+            rlabel = s.selection + (f"\nλ0 = {s.lambda0:g}" if dynamic else "")
+            clabel = f"noise {s.noise:g}"
+            rows += [rlabel] if rlabel not in rows else []
+            cols += [clabel] if clabel not in cols else []
+            panels[(rlabel, clabel)] = o.curves
+            m = summarize(o.makespan)
+            notes[(rlabel, clabel)] = f"makespan {m['mean']:.0f} ± {m['std']:.0f}" + (
+                "" if o.cleared.all() else f"\n{int((~o.cleared).sum())} not cleared"
+            )
+        cols.sort(key=lambda c: float(c.split()[-1]))
+        kind = "dynamic Poisson arrivals (alpha 1)" if dynamic else "static loads"
+        title = f"{name}: {NAMES[algorithm]} ({algorithm}), {kind}, {runs_label}"
+        written.append(plot_grid(panels, rows, cols, out_dir / f"{name}.png", title, notes))
+    return written
