@@ -18,7 +18,8 @@ import sys
 from environment import bus
 from environment.emulation import Emulation
 from environment.errors import ConfigError
-from environment.node import main_loop, print_summary
+from environment.node import EnvironmentNode
+from environment.recorder import Recorder
 
 
 def _interrupt(signum, _frame):
@@ -39,6 +40,27 @@ def _end_with_parent(parent_pid: int) -> None:
         return  # not Linux: the run then ends at --max-ticks or on Ctrl-C
     if os.getppid() != parent_pid:
         os.kill(os.getpid(), signal.SIGTERM)  # the parent died before we asked
+
+
+def main_loop(
+    listen: list[str], run_id: str, config: dict, emu: Emulation, log_path: str, metadata: dict
+) -> dict:
+    """Open the hub, run the environment to the end, close everything; returns the summary."""
+    session = bus.open_session(bus.make_config("router", listen=listen, lease_ms=emu.lease_ms))
+    try:
+        with Recorder(log_path, metadata=metadata) as recorder:
+            node = EnvironmentNode(session, run_id, config, emu, recorder)
+            try:
+                return node.run()
+            finally:
+                node.close()
+    finally:
+        session.close()
+
+
+def print_summary(summary: dict) -> None:
+    sys.stdout.write("SUMMARY " + json.dumps(summary) + "\n")
+    sys.stdout.flush()
 
 
 def main(argv: list[str] | None = None) -> int:

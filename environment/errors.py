@@ -1,4 +1,7 @@
-"""The one error base of the environment package; messages say what to do next."""
+"""The one error base of the environment package; messages say what to do next.
+
+Standard library only: robot processes import it (through the bus).
+"""
 
 
 class EnvironmentError_(Exception):
@@ -7,3 +10,7 @@ class EnvironmentError_(Exception):
 
 class ConfigError(EnvironmentError_, ValueError):
     """A parameter outside its accepted range. The message names it, its range and the value."""
+
+
+class BusError(EnvironmentError_):
+    """A Zenoh session or entity could not be set up or used; the message says what to do."""

@@ -17,8 +17,8 @@ from environment.recorder import Recorder
 
 
 class Journal:
-    def __init__(self, session, run_id: str, recorder: Recorder) -> None:
-        self.recorder = recorder
+    def __init__(self, session, run_id: str, recorder: Recorder, algorithm: str, n_tasks: int):
+        self.recorder, self.algorithm, self.n_tasks = recorder, algorithm, n_tasks
         self.pub_fault = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "fault"))
         self._queued: list[tuple[str, dict, int]] = []
 
@@ -27,6 +27,19 @@ class Journal:
 
     def fault(self, tick: int, kind: str, robot: int | None = None, **detail) -> None:
         self.record(records.FAULT, records.fault(tick, kind, robot, **detail))
+
+    def decision(self, robot: int, tick: int, task: int, state, sent, **flags) -> None:
+        """A robot's decision for ``tick``: the observation it answered (``sent``, if still
+        known), the state it decided with (if well formed) and its choice with ``flags``."""
+        if sent is not None:
+            row, (fb_tick, fb_task, fb_reward) = sent
+            fb = {"reward": fb_reward} if self.algorithm == "automata" else {"performed": fb_task}
+            obs = records.obs(tick, row, feedback_tick=fb_tick, **fb)
+            self.record(records.robot_topic(robot, "obs"), obs)
+        if isinstance(state, list) and len(state) == self.n_tasks:
+            body = records.state(tick, self.algorithm, state)
+            self.record(records.robot_topic(robot, "state"), body)
+        self.record(records.robot_topic(robot, "choice"), records.choice(tick, task, **flags))
 
     def flush(self) -> None:
         for topic, body, t_ns in self._queued:

@@ -14,17 +14,17 @@ from __future__ import annotations
 import collections
 import json
 import signal
-import sys
 import time
 
 import numpy as np
 import zenoh
 
-from environment import bus, records, streams, world
+from environment import bus, feedback, records, streams, world
 from environment import protocol as wire
 from environment.alarm import Alarm
 from environment.emulation import Emulation, crash_victims
 from environment.journal import Journal
+from environment.membership import Membership
 from environment.recorder import Recorder
 from environment.streams import Purpose
 from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
@@ -48,11 +48,9 @@ class EnvironmentNode:
             self.seed, 0, Purpose.ARRIVAL, task=np.arange(self.n_tasks)
         )
         self._noise_keys = np.empty((0, self.n_tasks), dtype=np.uint64)
-        self.members: dict[int, dict] = {}  # id -> hello info, while a member
-        self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
-        self.killed: set[int] = set()
+        self.membership = Membership()
         self.feedback: dict[int, tuple[int, int, int]] = {}  # id -> (tick, task, reward)
-        self.sent: dict[int, dict[int, tuple]] = {}  # tick -> id -> (stimulus row, feedback)
+        self.sent = feedback.SentObservations()
         self.counters = Counters()
         self.tick = -1
         self.tally: Tally | None = None
@@ -61,7 +59,7 @@ class EnvironmentNode:
         self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
         self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
         self.alarm = Alarm(session, self.wake_key)
-        self.journal = Journal(session, run_id, recorder)
+        self.journal = Journal(session, run_id, recorder, self.algorithm, self.n_tasks)
         self.robots_on = [0] * self.n_tasks
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
         self.alive_sub = session.liveliness().declare_subscriber(
@@ -108,7 +106,7 @@ class EnvironmentNode:
         body = {
             "phase": phase,
             "tick": self.tick,
-            "alive": len(self.members),
+            "alive": len(self.membership),
             "expected": self.expected,
             "loads": self.loads.tolist(),
             "robots_on": self.robots_on,
@@ -130,27 +128,22 @@ class EnvironmentNode:
                 robot, _ = wire.parse_robot_key(str(sample.key_expr))
             except wire.ProtocolError:
                 continue  # the environment's own token, or a stranger's
-            if sample.kind == zenoh.SampleKind.DELETE and robot in self.members:
+            if sample.kind == zenoh.SampleKind.DELETE and robot in self.membership:
                 self._remove(robot)
                 self.counters.count("leaves", robot)
                 self._fault("leave", robot, reason="liveliness token gone")
 
     def _remove(self, robot: int) -> None:
-        self.members.pop(robot, None)
+        self.membership.remove(robot)
         self.feedback.pop(robot, None)
         if self.tally is not None:
             self.tally.forget(robot)
 
     def _hello(self, robot: int, msg: wire.Hello) -> None:
-        if robot in self.killed:
+        if robot in self.membership.killed:
             return
-        if robot not in self.members:
-            self.joined[robot] = self.members[robot] = {
-                "pid": msg.pid,
-                "host": msg.host,
-                "version": msg.version,
-                "joined_tick": self.tick + 1,
-            }
+        info = {"pid": msg.pid, "host": msg.host, "version": msg.version}
+        if self.membership.admit(robot, {**info, "joined_tick": self.tick + 1}):
             self.counters.count("joins", robot)
             self._fault("join", robot, pid=msg.pid, host=msg.host, version=msg.version)
         self._send(robot, "welcome", wire.Welcome(robot, self.tick, self._robot_config()))
@@ -169,11 +162,7 @@ class EnvironmentNode:
         if key == self.wake_key:
             return
         try:
-            robot, kind = wire.parse_robot_key(key)
-            cls = {"hello": wire.Hello, "choice": wire.Choice, "report": wire.Report}.get(kind)
-            if cls is None:
-                raise wire.ProtocolError(f"unknown message kind {kind!r}")
-            msg = cls.decode(sample.payload.to_bytes())
+            robot, kind, msg = wire.decode_from_robot(key, sample.payload.to_bytes())
         except wire.ProtocolError as err:
             self._reject(None, key, str(err))
             return
@@ -187,7 +176,7 @@ class EnvironmentNode:
             self._report(robot, key, msg)
 
     def _choice(self, robot: int, key: str, msg: wire.Choice) -> None:
-        reason = self.tally.check(robot, msg.tick, msg.task, self.members)
+        reason = self.tally.check(robot, msg.tick, msg.task, self.membership)
         if reason is None and len(msg.state) != self.n_tasks:
             reason = f"state has {len(msg.state)} values, expected {self.n_tasks}"
         if reason is not None:
@@ -220,28 +209,19 @@ class EnvironmentNode:
             )
 
     def _log_decision(self, robot, tick, task, state, *, in_time, **extra) -> None:
-        sent = self.sent.get(tick, {}).get(robot)
-        if sent is not None:
-            row, (fb_tick, fb_task, fb_reward) = sent
-            fb = {"reward": fb_reward} if self.algorithm == "automata" else {"performed": fb_task}
-            obs = records.obs(tick, row, feedback_tick=fb_tick, **fb)
-            self.journal.record(records.robot_topic(robot, "obs"), obs)
-        if isinstance(state, list) and len(state) == self.n_tasks:
-            self.journal.record(
-                records.robot_topic(robot, "state"), records.state(tick, self.algorithm, state)
-            )
-        choice = records.choice(tick, task, in_time, counted_tick=self.tick, **extra)
-        self.journal.record(records.robot_topic(robot, "choice"), choice)
+        sent = self.sent.get(tick, robot)
+        flags = {"in_time": in_time, "counted_tick": self.tick, **extra}
+        self.journal.decision(robot, tick, task, state, sent, **flags)
 
     # --- the tick -----------------------------------------------------------------------------
 
     def wait_for_robots(self) -> None:
         deadline = time.monotonic() + self.emu.join_timeout_s
         self.tally = Tally(-1, True, self.n_tasks)
-        while len(self.members) < self.expected:
+        while len(self.membership) < self.expected:
             if time.monotonic() > deadline:
                 raise TimeoutError(
-                    f"only {len(self.members)} of {self.expected} robots joined within "
+                    f"only {len(self.membership)} of {self.expected} robots joined within "
                     f"{self.emu.join_timeout_s:g} s: check that the robots can reach this "
                     f"environment (--connect), or lower --robots"
                 )
@@ -265,19 +245,18 @@ class EnvironmentNode:
         self._inject_crashes(tick)
         arrived = world.arrivals(self.world, self.arrival_key, tick)
         self.loads = self.loads + arrived
-        ids = np.array(sorted(self.members), dtype=np.int64)
+        ids = self.membership.ids()
         stimulus = world.observe(self.loads, self.world.noise, self.noise_keys(ids), tick)
-        self.sent[tick] = {}
-        self.sent.pop(tick - 2, None)
+        self.sent.open(tick)
         deadline = (
             time.monotonic()
             + (self.emu.timeout_ms if self.emu.lockstep else self.emu.tick_ms) / 1000
         )
         self.tally.expected = set(ids.tolist())
         for i, robot in enumerate(ids.tolist()):
-            fb = self.feedback.get(robot, (-1, -1, 0))
+            fb = self.feedback.get(robot, feedback.NONE)
             row = stimulus[i].tolist()
-            self.sent[tick][robot] = (row, fb)
+            self.sent.put(tick, robot, row, fb)
             pub = self.obs_pubs.get(robot)
             if pub is None:
                 pub = self.obs_pubs[robot] = bus.declare_reliable_publisher(
@@ -300,30 +279,16 @@ class EnvironmentNode:
                 self._handle(sample)
 
     def _close(self, tick: int, arrived: np.ndarray) -> bool:
-        ids = np.array(sorted(self.members), dtype=np.int64)
+        ids = self.membership.ids()
         counted = self.tally.counted
         choice = np.array(
             [counted[r].task if r in counted else -1 for r in ids.tolist()], dtype=np.int64
         )
         rates = None if self.rate_rows is None else self.rate_rows[ids % len(self.rate_rows)]
-        before = self.loads
-        work = world.apply_work(before, choice, rates)
-        if self.algorithm == "automata":
-            zeros = [0.0] * self.n_tasks
-            rows = [
-                self.sent[counted[r].decided_tick][r][0] if r in counted else zeros
-                for r in ids.tolist()
-            ]
-            stimulus = np.asarray(rows, dtype=np.float64).reshape(len(ids), self.n_tasks)
-            reward = world.rewards(stimulus, choice, work.robots_on)
-            self.feedback = {
-                r: (tick, int(c), int(b))
-                for r, c, b in zip(ids.tolist(), choice, reward, strict=True)
-            }
-        else:
-            self.feedback = {
-                r: (tick, int(p), 0) for r, p in zip(ids.tolist(), work.performed, strict=True)
-            }
+        work = world.apply_work(self.loads, choice, rates)
+        self.feedback = feedback.after_work(
+            self.algorithm, tick, ids, choice, counted, self.sent, work, self.n_tasks
+        )
         self.loads = work.loads
         for robot, msg, status in self.events:
             final = counted.get(robot)
@@ -364,9 +329,9 @@ class EnvironmentNode:
         for crash in self.emu.crashes:
             if crash.tick != tick:
                 continue
-            for robot in crash_victims(self.seed, tick, crash.count, list(self.members)):
+            for robot in crash_victims(self.seed, tick, crash.count, list(self.membership.members)):
                 self._send(robot, "kill", wire.Kill(robot, tick))
-                self.killed.add(robot)
+                self.membership.kill(robot)
                 self._remove(robot)
                 self.counters.count("crashes", robot)
                 self._fault("crash", robot, injected=True)
@@ -390,7 +355,7 @@ class EnvironmentNode:
             summary = self.summary(cleared, wall, first_tick_ns)
             summary["interrupted"] = interrupted
             self.journal.write_now("/summary", summary)
-            self.journal.recorder.add_metadata("robots", self.joined)
+            self.journal.recorder.add_metadata("robots", self.membership.joined)
             self.stop_robots()
             self.status("done", force=True, summary=summary)
         return summary
@@ -405,7 +370,7 @@ class EnvironmentNode:
             "wall_s": wall_s,
             "ticks_per_s": ticks / wall_s if wall_s > 0 else None,
             "first_tick_ns": first_tick_ns,
-            "alive": len(self.members),
+            "alive": len(self.membership),
             "loads": self.loads.tolist(),
             **self.counters.totals(),
             "per_robot": {str(k): dict(v) for k, v in sorted(self.counters.per_robot.items())},
@@ -413,7 +378,7 @@ class EnvironmentNode:
 
     def stop_robots(self) -> None:
         stop = wire.Control("stop", "run finished")
-        for robot in sorted(set(self.members) | set(self.obs_pubs)):
+        for robot in sorted(set(self.membership.members) | set(self.obs_pubs)):
             self._send(robot, "control", stop)
 
     def close(self) -> None:
@@ -429,24 +394,3 @@ class EnvironmentNode:
                 *self.obs_pubs.values(),
             )
         )
-
-
-def main_loop(
-    listen: list[str], run_id: str, config: dict, emu: Emulation, log_path: str, metadata: dict
-) -> dict:
-    """Open the hub, run the environment to the end, close everything; returns the summary."""
-    session = bus.open_session(bus.make_config("router", listen=listen, lease_ms=emu.lease_ms))
-    try:
-        with Recorder(log_path, metadata=metadata) as recorder:
-            node = EnvironmentNode(session, run_id, config, emu, recorder)
-            try:
-                return node.run()
-            finally:
-                node.close()
-    finally:
-        session.close()
-
-
-def print_summary(summary: dict) -> None:
-    sys.stdout.write("SUMMARY " + json.dumps(summary) + "\n")
-    sys.stdout.flush()

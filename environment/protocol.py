@@ -217,3 +217,17 @@ def parse_robot_key(key: str) -> tuple[int, str]:
 
 
 BY_KIND = {cls.kind: cls for cls in (Hello, Choice, Report, Welcome, Obs, Kill, Control)}
+FROM_ROBOTS = {cls.kind: cls for cls in (Hello, Choice, Report)}
+
+
+def decode_from_robot(key: str, payload: bytes) -> tuple[int, str, Message]:
+    """A sample the environment received: (robot id of its key, kind, message).
+
+    ProtocolError for a key that is no robot's, a kind robots do not send, or a
+    payload that is not a valid message of that kind.
+    """
+    robot, kind = parse_robot_key(key)
+    cls = FROM_ROBOTS.get(kind)
+    if cls is None:
+        raise ProtocolError(f"unknown message kind {kind!r}")
+    return robot, kind, cls.decode(payload)

@@ -1,0 +1,41 @@
+"""Who is in an emulated run: the members now, every robot that ever joined, and the killed.
+
+Pure bookkeeping, no Zenoh: the environment node tells it of hellos, leaves and
+injected crashes, and asks it who is to be sent an observation this tick.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Membership:
+    def __init__(self) -> None:
+        self.members: dict[int, dict] = {}  # id -> hello info, while a member
+        self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
+        self.killed: set[int] = set()  # crashed by injection: never admitted again
+
+    def __contains__(self, robot: int) -> bool:
+        return robot in self.members
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+    def ids(self) -> np.ndarray:
+        """The members' ids, sorted (the order of every per-robot array of a tick)."""
+        return np.array(sorted(self.members), dtype=np.int64)
+
+    def admit(self, robot: int, info: dict) -> bool:
+        """Make ``robot`` a member; False if it is one already or was killed."""
+        if robot in self.killed or robot in self.members:
+            return False
+        self.joined[robot] = self.members[robot] = info
+        return True
+
+    def remove(self, robot: int) -> bool:
+        """``robot`` is no longer a member (it left); False if it was not one."""
+        return self.members.pop(robot, None) is not None
+
+    def kill(self, robot: int) -> None:
+        self.killed.add(robot)
+        self.remove(robot)
