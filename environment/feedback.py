@@ -1,4 +1,4 @@
-"""What each robot learns from a closed tick (MODEL.md step 5), and what it was sent to decide.
+"""What each robot learns from a closed tick (docs/model.md step 5), and what it was sent to decide.
 
 The environment computes the feedback; each robot applies it to its own state
 when the next observation carries it. Pure: numpy and the world core, no Zenoh.

@@ -234,7 +234,7 @@ class EnvironmentNode:
         self.status("running", force=True)
 
     def step(self) -> bool:
-        """One tick of MODEL.md; returns True when the run is cleared."""
+        """One tick of docs/model.md; returns True when the run is cleared."""
         self.tick += 1
         tick = self.tick
         self.tally = Tally(tick, self.emu.lockstep, self.n_tasks)

@@ -1,4 +1,4 @@
-"""The central reference allocator: perfect information, work-conserving (MODEL.md, Optimum).
+"""The central reference allocator: perfect information, work-conserving (docs/model.md, "Ending and measures").
 
 Not a robot: it sees the true loads and every robot's work rates. For unit work
 it is optimal (``ceil(sum L0 / N)`` in static mode); for heterogeneous rates it

@@ -2,7 +2,7 @@
 
 A value is ``f(seed, run, purpose, robot, task, tick)`` through a splitmix64
 hash, so one robot process and a vectorised batch of ten thousand robots draw
-the same numbers without replaying each other's draw order (MODEL.md,
+the same numbers without replaying each other's draw order (docs/model.md,
 "Randomness"). Only numpy; no state, no globals.
 
 Coordinates that do not change during a run (seed, run, purpose, robot, task)

@@ -1,4 +1,4 @@
-"""The world of MODEL.md: loads, Poisson arrivals, noisy perception, work and feedback.
+"""The world of docs/model.md: loads, Poisson arrivals, noisy perception, work and feedback.
 
 Pure numpy: no Zenoh, msgpack, clocks, logging or globals. Every function takes
 arrays with optional leading batch axes, so the process emulator's environment
@@ -148,7 +148,7 @@ def small_index(choice: np.ndarray, n_tasks: int) -> np.ndarray:
 
 
 def apply_work(loads: np.ndarray, choice: np.ndarray, rates: np.ndarray | None) -> Work:
-    """Robots work the tasks they chose: ``done = min(L, sum of w)`` (MODEL.md step 4).
+    """Robots work the tasks they chose: ``done = min(L, sum of w)`` (docs/model.md step 4).
 
     ``rates``: (N, K) integer work rates, or None for unit work. A robot performed
     task j when it chose j, ``L[j] > 0`` before the work and it can work j.
@@ -218,5 +218,5 @@ def is_cleared(params: WorldParams, loads: np.ndarray, tick: int) -> np.ndarray:
 
 
 def lower_bound_makespan(params: WorldParams, robots: int) -> int:
-    """ceil(sum(L0) / N): the static optimum for homogeneous unit work (MODEL.md)."""
+    """ceil(sum(L0) / N): the static optimum for homogeneous unit work (docs/model.md)."""
     return math.ceil(sum(params.loads) / robots)

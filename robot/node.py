@@ -147,7 +147,7 @@ class RobotNode:
             self._act(obs, 0.0)
 
     def _act(self, obs: wire.Obs, obs_delay_ms: float) -> None:
-        """Apply the feedback carried by the observation, then decide (MODEL.md steps 3, 5)."""
+        """Apply the feedback carried by the observation, then decide (docs/model.md steps 3, 5)."""
         if obs.tick <= self.last_tick:
             return  # older than what this robot already answered (reordered by delays)
         self.last_tick = obs.tick

@@ -8,7 +8,7 @@ batch of ten thousand:
     choice = choose_task(params, state, stimulus, keys, tick)     # (..., N), -1 idle
     state  = learn(params, state, feedback)
 
-``feedback`` is what the environment computes after the work (MODEL.md step 5):
+``feedback`` is what the environment computes after the work (docs/model.md step 5):
 for ``threshold`` the task each robot performed (-1 none), for ``automata`` the
 task it was credited with and the reward (0/1). ``fixed`` never learns.
 

@@ -1,4 +1,4 @@
-"""The measures of MODEL.md from a run's log, as plain, JSON-ready values.
+"""The measures of docs/model.md from a run's log, as plain, JSON-ready values.
 
 :func:`run_measures` turns a :class:`orchestrator.analysis.runlog.RunLog` into
 every measure of one run; :func:`aggregate` gives their mean and 95% interval

@@ -1,5 +1,5 @@
 """`python -m orchestrator.cli`: the `swarm` command."""
 
-from orchestrator.cli.app import main
+from orchestrator.cli.swarm import main
 
 main()

@@ -1,4 +1,4 @@
-"""The paper's four claims (MODEL.md, "What the paper claims") tested on an experiment's outcomes.
+"""The paper's four claims (docs/model.md, "What the paper claims") tested on an experiment's outcomes.
 
 Each claim is measured as effect sizes on makespans with 95% Welch intervals
 (orchestrator.stats.contrast) and given a verdict from what the data say,

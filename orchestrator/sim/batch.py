@@ -225,7 +225,7 @@ class Chunk:
         last += small
 
     def cleared_now(self, tick: int) -> np.ndarray:
-        """Rows whose run clears at this tick (MODEL.md, Ending); marks them inactive."""
+        """Rows whose run clears at this tick (docs/model.md, "Ending and measures"); marks them inactive."""
         now = self.active & (tick >= self.last_arrival) & (self.loads.sum(axis=-1) == 0)
         self.active &= ~now
         return now

@@ -1,4 +1,4 @@
-"""The policies: eqs. 1-3 and 5-9 with both selection rules, as MODEL.md reads them."""
+"""The policies: eqs. 1-3 and 5-9 with both selection rules, as docs/model.md reads them."""
 
 import numpy as np
 from hypothesis import given, settings

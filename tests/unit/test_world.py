@@ -1,4 +1,4 @@
-"""The world of MODEL.md: arrivals, perception, work, rewards, clearing."""
+"""The world of docs/model.md: arrivals, perception, work, rewards, clearing."""
 
 import math
 
