@@ -15,9 +15,11 @@ import os
 import signal
 import sys
 
-from environment import bus
+from environment import bus, pki
+from environment import protocol as wire
+from environment.acl import run_policy
 from environment.emulation import Emulation
-from environment.errors import ConfigError
+from environment.errors import ConfigError, PkiError
 from environment.node import EnvironmentNode
 from environment.recorder import Recorder
 
@@ -45,11 +47,23 @@ def _end_with_parent(parent_pid: int) -> None:
 def main_loop(
     listen: list[str], run_id: str, config: dict, emu: Emulation, log_path: str, metadata: dict
 ) -> dict:
-    """Open the hub, run the environment to the end, close everything; returns the summary."""
-    session = bus.open_session(bus.make_config("router", listen=listen, lease_ms=emu.lease_ms))
+    """Open the hub, run the environment to the end, close everything; returns the summary.
+
+    A secure run (``emu.pki_dir``) listens with mutual TLS, enforces the run's access
+    control policy, and signs its log's digest with the environment's key."""
+    tls = None if emu.pki_dir is None else pki.files(emu.pki_dir, "env")
+    hub = bus.make_config(
+        "router",
+        listen=listen,
+        lease_ms=emu.lease_ms,
+        size_limit=wire.HUB_DROP_BYTES,
+        tls=tls,
+        access_control=None if tls is None else run_policy(run_id, int(config["robots"])),
+    )
+    session = bus.open_session(hub)
     try:
         with Recorder(log_path, metadata=metadata) as recorder:
-            node = EnvironmentNode(session, run_id, config, emu, recorder)
+            node = EnvironmentNode(session, run_id, config, emu, recorder, signer=tls)
             try:
                 return node.run()
             finally:
@@ -83,6 +97,9 @@ def main(argv: list[str] | None = None) -> int:
         summary = main_loop(
             args.listen, args.run_id, spec["config"], emulation, args.log, spec.get("metadata", {})
         )
+    except PkiError as err:
+        print(f"environment: {err}", file=sys.stderr)
+        return 2
     except (ConfigError, KeyError, ValueError, OSError) as err:
         print(f"environment: bad run description {args.spec}: {err}", file=sys.stderr)
         return 2

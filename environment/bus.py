@@ -21,6 +21,7 @@ import re
 import socket
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -50,17 +51,21 @@ _ENDPOINT_RE = re.compile(
 _RETRY_FIRST_S = 0.05
 _RETRY_MAX_S = 0.5
 
+if TYPE_CHECKING:
+    from environment.pki import TlsFiles
+
+
 # PID of the process that opened a session here; a forked child inherits it.
 _opened_in_pid: int | None = None
 
 
-def endpoint(host: str, port: int) -> str:
-    """`tcp/<host>:<port>`, bracketing an IPv6 host."""
+def endpoint(host: str, port: int, proto: str = "tcp") -> str:
+    """`<proto>/<host>:<port>` (tcp, or tls for a secure run), bracketing an IPv6 host."""
     if not 0 <= port <= 65535:
         raise ValueError(f"'port' must be in 0..65535: {port}")
     if ":" in host and not host.startswith("["):
         host = f"[{host}]"
-    return check_endpoint(f"tcp/{host}:{port}", "endpoint")
+    return check_endpoint(f"{proto}/{host}:{port}", "endpoint")
 
 
 def free_tcp_port() -> int:
@@ -77,6 +82,9 @@ def make_config(
     connect: Sequence[str] = (),
     lease_ms: int | None = None,
     timestamping: bool = False,
+    size_limit: int | None = None,
+    tls: TlsFiles | None = None,
+    access_control: dict | None = None,
 ) -> zenoh.Config:
     """A Zenoh config for a star on explicit endpoints, multicast scouting off.
 
@@ -85,6 +93,11 @@ def make_config(
     to a router. The endpoint lists are always written, so Zenoh's default
     listeners (`tcp/[::]:7447` for a router, `tcp/[::]:0` for a peer, which
     advertise every interface) never apply.
+
+    ``size_limit`` (bytes) drops larger incoming puts before they reach this
+    process (Zenoh's low_pass_filter). ``tls``: mutual TLS, the listener
+    requiring a client certificate from the same CA; endpoints are then
+    ``tls/HOST:PORT``. ``access_control``: Zenoh's ACL section, as a dict.
     """
     if mode not in MODES:
         raise ValueError(f"'mode' must be one of {'|'.join(MODES)}: {mode!r}")
@@ -116,6 +129,20 @@ def make_config(
             int(lease_ms) * 1000,
         )
     _insert(config, "timestamping/enabled", bool(timestamping))
+    if size_limit is not None:
+        flow = {"flows": ["ingress"], "messages": ["put", "delete", "query", "reply"]}
+        rule = {"id": "size", **flow, "key_exprs": ["**"], "size_limit": int(size_limit)}
+        _insert(config, "low_pass_filter", [rule])
+    if tls is not None:
+        side = "listen" if mode == "router" else "connect"
+        _insert(config, "transport/link/tls/root_ca_certificate", tls.ca)
+        _insert(config, f"transport/link/tls/{side}_certificate", tls.certificate)
+        _insert(config, f"transport/link/tls/{side}_private_key", tls.private_key)
+        # both sides: a listener requires the client's certificate, and a client presents
+        # it only with this set (otherwise the handshake fails)
+        _insert(config, "transport/link/tls/enable_mtls", True)
+    if access_control is not None:
+        _insert(config, "access_control", access_control)
     return config
 
 

@@ -45,6 +45,7 @@ class Emulation:
     crashes: tuple[Crash, ...] = field(default_factory=tuple)
     join_timeout_s: float = 60.0
     lease_ms: int | None = None  # Zenoh lease: how soon a dead link is seen (default 10 s)
+    pki_dir: str | None = None  # a secure run: mutual TLS and access control (environment.pki)
 
     def __post_init__(self) -> None:
         if not 0 <= self.loss < 1:

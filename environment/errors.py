@@ -14,3 +14,8 @@ class ConfigError(EnvironmentError_, ValueError):
 
 class BusError(EnvironmentError_):
     """A Zenoh session or entity could not be set up or used; the message says what to do."""
+
+
+class PkiError(EnvironmentError_):
+    """Certificates or keys of a secure run are missing, unreadable or do not match; the
+    message names the file and how to make it."""

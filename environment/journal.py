@@ -13,6 +13,7 @@ import time
 
 from environment import bus, records
 from environment import protocol as wire
+from environment.digest import SUMMARY
 from environment.recorder import Recorder
 
 
@@ -25,8 +26,8 @@ class Journal:
     def record(self, topic: str, body: dict) -> None:
         self._queued.append((topic, body, time.time_ns()))
 
-    def fault(self, tick: int, kind: str, robot: int | None = None, **detail) -> None:
-        self.record(records.FAULT, records.fault(tick, kind, robot, **detail))
+    def fault(self, tick: int, kind: str, robot: int | None = None, detail: dict | None = None):
+        self.record(records.FAULT, records.fault(tick, kind, robot, detail))
 
     def decision(self, robot: int, tick: int, task: int, state, sent, **flags) -> None:
         """A robot's decision for ``tick``: the observation it answered (``sent``, if still
@@ -48,9 +49,17 @@ class Journal:
                 self.pub_fault.put(json.dumps(body))
         self._queued.clear()
 
-    def write_now(self, topic: str, body: dict) -> None:
+    def seal(self, summary: dict, signer=None) -> None:
+        """Write everything queued, then ``summary`` with the digest of the whole log before
+        it, signed with ``signer``'s key (environment.pki) in a secure run."""
         self.flush()
-        self.recorder.write(topic, body, log_time_ns=time.time_ns())
+        digest = self.recorder.digest()
+        summary["digest"] = digest
+        if signer is not None:
+            from environment import pki
+
+            summary["signature"] = pki.sign(bytes.fromhex(digest["sha256"]), signer)
+        self.recorder.write(SUMMARY, summary, log_time_ns=time.time_ns())
 
     def close(self) -> None:
         self.flush()

@@ -1,19 +1,25 @@
 """Who is in an emulated run: the members now, every robot that ever joined, and the killed.
 
-Pure bookkeeping, no Zenoh: the environment node tells it of hellos, leaves and
-injected crashes, and asks it who is to be sent an observation this tick.
+Pure bookkeeping, no Zenoh. The environment controls membership: only ids
+``0 .. capacity-1`` that hold a liveliness token are admitted, one process per
+id (a robot process is known by the random ``nonce`` of its hello); a second
+claimant of a member's id is refused, never swapped in.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+JOINED, AGAIN = "joined", "again"  # admit(): a new member; the member itself, saying hello again
+
 
 class Membership:
-    def __init__(self) -> None:
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity  # the run's robots: ids 0 .. capacity-1
         self.members: dict[int, dict] = {}  # id -> hello info, while a member
         self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
         self.killed: set[int] = set()  # crashed by injection: never admitted again
+        self.tokens: set[int] = set()  # ids whose liveliness token is alive
 
     def __contains__(self, robot: int) -> bool:
         return robot in self.members
@@ -25,12 +31,45 @@ class Membership:
         """The members' ids, sorted (the order of every per-robot array of a tick)."""
         return np.array(sorted(self.members), dtype=np.int64)
 
-    def admit(self, robot: int, info: dict) -> bool:
-        """Make ``robot`` a member; False if it is one already or was killed."""
-        if robot in self.killed or robot in self.members:
-            return False
-        self.joined[robot] = self.members[robot] = info
-        return True
+    def valid(self, robot: int) -> bool:
+        return 0 <= robot < self.capacity
+
+    def token(self, robot: int, alive: bool) -> None:
+        if not self.valid(robot):
+            return
+        if alive:
+            self.tokens.add(robot)
+        else:
+            self.tokens.discard(robot)
+
+    def admit(self, robot: int, nonce: int, info: dict) -> tuple[str, str | None]:
+        """(JOINED or AGAIN, None) when ``robot``'s process ``nonce`` is (now) a member; else
+        (fault code, the reason it is refused)."""
+        if not self.valid(robot):
+            return "unknown_id", f"robot {robot} is not in this run (ids 0..{self.capacity - 1})"
+        if robot in self.killed:
+            return "killed", f"robot {robot} was crashed by the run's fault schedule"
+        member = self.members.get(robot)
+        if member is not None:
+            if member["nonce"] == nonce:
+                return AGAIN, None
+            return "id_taken", (
+                f"robot id {robot} is taken by pid {member['pid']} on {member['host']}; "
+                "give each host its own --ids"
+            )
+        if robot not in self.tokens:
+            return "no_token", f"robot {robot} holds no liveliness token"
+        self.joined[robot] = self.members[robot] = {**info, "nonce": nonce}
+        return JOINED, None
+
+    def is_member(self, robot: int, nonce: int) -> bool:
+        """``robot`` is a member and this message comes from its admitted process."""
+        member = self.members.get(robot)
+        return member is not None and member["nonce"] == nonce
+
+    def record(self) -> dict[int, dict]:
+        """Every robot that joined: host, pid, version, join tick (its nonce stays private)."""
+        return {r: {k: v for k, v in i.items() if k != "nonce"} for r, i in self.joined.items()}
 
     def remove(self, robot: int) -> bool:
         """``robot`` is no longer a member (it left); False if it was not one."""

@@ -22,9 +22,10 @@ import zenoh
 from environment import bus, feedback, records, streams, world
 from environment import protocol as wire
 from environment.alarm import Alarm
+from environment.door import Door
 from environment.emulation import Emulation, crash_victims
 from environment.journal import Journal
-from environment.membership import Membership
+from environment.membership import AGAIN, JOINED, Membership
 from environment.recorder import Recorder
 from environment.streams import Purpose
 from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
@@ -34,8 +35,11 @@ STATUS_EVERY_S = 0.125  # watchers draw from the status alone, not every /world
 
 
 class EnvironmentNode:
-    def __init__(self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder):
+    def __init__(
+        self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder, signer=None
+    ):
         self.session, self.run_id, self.config, self.emu = session, run_id, config, emu
+        self.signer = signer  # a secure run: the environment's credentials sign the log
         self.world = WorldParams(**config["world"])
         self.algorithm = config["algorithm"]
         self.seed = int(config["seed"])
@@ -47,11 +51,13 @@ class EnvironmentNode:
         self.arrival_key = streams.stream_key(
             self.seed, 0, Purpose.ARRIVAL, task=np.arange(self.n_tasks)
         )
-        self._noise_keys = np.empty((0, self.n_tasks), dtype=np.uint64)
-        self.membership = Membership()
+        tasks, robots = np.arange(self.n_tasks), np.arange(self.expected)[:, None]
+        self.noise_keys = streams.stream_key(self.seed, 0, Purpose.NOISE, robot=robots, task=tasks)
+        self.membership = Membership(self.expected)
         self.feedback: dict[int, tuple[int, int, int]] = {}  # id -> (tick, task, reward)
         self.sent = feedback.SentObservations()
         self.counters = Counters()
+        self.door = Door(self.membership, self.counters, self.n_tasks)
         self.tick = -1
         self.tally: Tally | None = None
         self.events: list = []  # choices accepted while the tick is open
@@ -72,11 +78,8 @@ class EnvironmentNode:
 
     # --- helpers ------------------------------------------------------------------------------
 
-    def _now(self) -> int:
-        return time.time_ns()
-
     def _fault(self, kind: str, robot: int | None = None, **detail) -> None:
-        self.journal.fault(self.tick, kind, robot, **detail)
+        self.journal.fault(self.tick, kind, robot, detail)
 
     def _send(self, robot: int, kind: str, msg: wire.Message) -> None:
         self.session.put(
@@ -84,19 +87,6 @@ class EnvironmentNode:
             msg.encode(),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
-
-    def noise_keys(self, ids: np.ndarray) -> np.ndarray:
-        needed = int(ids.max(initial=-1)) + 1
-        if needed > len(self._noise_keys):
-            size = max(needed, 2 * len(self._noise_keys), 64)
-            self._noise_keys = streams.stream_key(
-                self.seed,
-                0,
-                Purpose.NOISE,
-                robot=np.arange(size)[:, None],
-                task=np.arange(self.n_tasks),
-            )
-        return self._noise_keys[ids]
 
     def status(self, phase: str, force: bool = False, **extra) -> None:
         now = time.monotonic()
@@ -128,7 +118,9 @@ class EnvironmentNode:
                 robot, _ = wire.parse_robot_key(str(sample.key_expr))
             except wire.ProtocolError:
                 continue  # the environment's own token, or a stranger's
-            if sample.kind == zenoh.SampleKind.DELETE and robot in self.membership:
+            alive = sample.kind != zenoh.SampleKind.DELETE
+            self.membership.token(robot, alive)
+            if not alive and robot in self.membership:
                 self._remove(robot)
                 self.counters.count("leaves", robot)
                 self._fault("leave", robot, reason="liveliness token gone")
@@ -140,47 +132,51 @@ class EnvironmentNode:
             self.tally.forget(robot)
 
     def _hello(self, robot: int, msg: wire.Hello) -> None:
-        if robot in self.membership.killed:
-            return
         info = {"pid": msg.pid, "host": msg.host, "version": msg.version}
-        if self.membership.admit(robot, {**info, "joined_tick": self.tick + 1}):
+        outcome, reason = self._admit(robot, msg.nonce, info)
+        if outcome == JOINED:
             self.counters.count("joins", robot)
-            self._fault("join", robot, pid=msg.pid, host=msg.host, version=msg.version)
-        self._send(robot, "welcome", wire.Welcome(robot, self.tick, self._robot_config()))
+            self._fault("join", robot, **info)
+        if outcome in (JOINED, AGAIN):
+            welcome = wire.Welcome(robot, self.tick, msg.nonce, self._robot_config())
+            self._send(robot, "welcome", welcome)
+            return
+        self.door.reject(robot, "hello", outcome, reason, self.tick, time.monotonic())
+        if outcome in ("id_taken", "killed", "unknown_id"):  # tell that process why: it leaves
+            self._send(robot, "refuse", wire.Refuse(robot, msg.nonce, reason))
+
+    def _admit(self, robot: int, nonce: int, info: dict) -> tuple[str, str | None]:
+        info = {**info, "joined_tick": self.tick + 1}
+        outcome, reason = self.membership.admit(robot, nonce, info)
+        if outcome == "no_token":  # its token may have come in after the hello was taken
+            self._poll_liveliness()
+            outcome, reason = self.membership.admit(robot, nonce, info)
+        return outcome, reason
 
     def _robot_config(self) -> dict:
         return {**self.config, "faults": self.emu.faults()}
 
     # --- inbox --------------------------------------------------------------------------------
 
-    def _reject(self, robot: int | None, key: str, reason: str) -> None:
-        self.counters.count("rejected", robot)
-        self._fault("rejected", robot, key=key, reason=reason)
-
     def _handle(self, sample) -> None:
         key = str(sample.key_expr)
         if key == self.wake_key:
             return
-        try:
-            robot, kind, msg = wire.decode_from_robot(key, sample.payload.to_bytes())
-        except wire.ProtocolError as err:
-            self._reject(None, key, str(err))
+        admitted = self.door.admit(key, sample.payload.to_bytes(), self.tick, time.monotonic())
+        if admitted is None:
             return
-        if msg.robot != robot:
-            self._reject(robot, key, f"robot id {msg.robot} does not match its key ({robot})")
-        elif kind == "hello":
+        robot, kind, msg = admitted
+        if kind == "hello":
             self._hello(robot, msg)
         elif kind == "choice":
-            self._choice(robot, key, msg)
+            self._choice(robot, msg)
         else:
-            self._report(robot, key, msg)
+            self._report(robot, msg)
 
-    def _choice(self, robot: int, key: str, msg: wire.Choice) -> None:
-        reason = self.tally.check(robot, msg.tick, msg.task, self.membership)
-        if reason is None and len(msg.state) != self.n_tasks:
-            reason = f"state has {len(msg.state)} values, expected {self.n_tasks}"
+    def _choice(self, robot: int, msg: wire.Choice) -> None:
+        code, reason = self.tally.check(robot, msg.tick, msg.task, self.membership)
         if reason is not None:
-            self._reject(robot, key, reason)
+            self.door.reject(robot, "choice", code, reason, self.tick, time.monotonic())
             return
         status = self.tally.offer(robot, msg.tick, msg.task)
         self.events.append((robot, msg, status))
@@ -189,10 +185,11 @@ class EnvironmentNode:
                 self.counters.count("delayed", robot)
                 self._fault("delay", robot, message=direction, decided_tick=msg.tick, delay_ms=ms)
 
-    def _report(self, robot: int, key: str, msg: wire.Report) -> None:
+    def _report(self, robot: int, msg: wire.Report) -> None:
         what = msg.detail.get("message")
-        if msg.fault != "loss" or what not in ("obs", "choice"):
-            self._reject(robot, key, f"unknown report {msg.fault!r}/{what!r}")
+        if what is None:
+            reason = "a loss report must say which message was lost (detail.message)"
+            self.door.reject(robot, "report", "missing_field", reason, self.tick, time.monotonic())
             return
         self.counters.count("lost_obs" if what == "obs" else "lost_choices", robot)
         self._fault(
@@ -225,10 +222,10 @@ class EnvironmentNode:
                     f"{self.emu.join_timeout_s:g} s: check that the robots can reach this "
                     f"environment (--connect), or lower --robots"
                 )
+            self._poll_liveliness()
             for sample in self.inbox.take_queued([]):  # polled: see environment.alarm
                 self._handle(sample)
-            self._poll_liveliness()
-            self.journal.flush()
+            self._flush_log()
             self.status("waiting")
             time.sleep(0.01)
         self.status("running", force=True)
@@ -239,14 +236,14 @@ class EnvironmentNode:
         tick = self.tick
         self.tally = Tally(tick, self.emu.lockstep, self.n_tasks)
         self.events = []
+        self._poll_liveliness()
         for sample in self.inbox.take_queued([]):  # hellos and stragglers since the last tick
             self._handle(sample)
-        self._poll_liveliness()
         self._inject_crashes(tick)
         arrived = world.arrivals(self.world, self.arrival_key, tick)
         self.loads = self.loads + arrived
         ids = self.membership.ids()
-        stimulus = world.observe(self.loads, self.world.noise, self.noise_keys(ids), tick)
+        stimulus = world.observe(self.loads, self.world.noise, self.noise_keys[ids], tick)
         self.sent.open(tick)
         deadline = (
             time.monotonic()
@@ -264,7 +261,7 @@ class EnvironmentNode:
                 )
             pub.put(wire.Obs(tick, robot, row, *fb).encode())
             self.counters.obs_sent += 1
-        self.journal.flush()  # last tick's log, while the robots decide
+        self._flush_log()  # last tick's log, while the robots decide
         self._collect(deadline)
         return self._close(tick, arrived)
 
@@ -325,6 +322,14 @@ class EnvironmentNode:
         self.status("running")
         return bool(world.is_cleared(self.world, self.loads, tick))
 
+    def _flush_log(self, final: bool = False) -> None:
+        """Write the queued records, and the rejections of every window that has closed."""
+        now = time.monotonic()
+        closed = self.door.rejections.drain(now) if final else self.door.rejections.due(now)
+        for tick, sender, detail in closed:
+            self.journal.fault(tick, "rejected", sender, detail)
+        self.journal.flush()
+
     def _inject_crashes(self, tick: int) -> None:
         for crash in self.emu.crashes:
             if crash.tick != tick:
@@ -343,7 +348,7 @@ class EnvironmentNode:
         cleared = interrupted = False
         try:
             self.wait_for_robots()
-            started, first_tick_ns = time.perf_counter(), self._now()
+            started, first_tick_ns = time.perf_counter(), time.time_ns()
             while self.tick + 1 < self.world.max_ticks and not cleared:
                 cleared = self.step()
         except KeyboardInterrupt:
@@ -354,8 +359,9 @@ class EnvironmentNode:
             wall = time.perf_counter() - started
             summary = self.summary(cleared, wall, first_tick_ns)
             summary["interrupted"] = interrupted
-            self.journal.write_now("/summary", summary)
-            self.journal.recorder.add_metadata("robots", self.membership.joined)
+            self._flush_log(final=True)
+            self.journal.recorder.add_metadata("robots", self.membership.record())
+            self.journal.seal(summary, self.signer)
             self.stop_robots()
             self.status("done", force=True, summary=summary)
         return summary
@@ -377,9 +383,8 @@ class EnvironmentNode:
         }
 
     def stop_robots(self) -> None:
-        stop = wire.Control("stop", "run finished")
         for robot in sorted(set(self.membership.members) | set(self.obs_pubs)):
-            self._send(robot, "control", stop)
+            self._send(robot, "control", wire.Control(robot, "stop", "run finished"))
 
     def close(self) -> None:
         bus.close_all(

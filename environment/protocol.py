@@ -1,9 +1,12 @@
-"""The wire: one frozen dataclass per message, its key expression, version and msgpack round trip.
+"""The wire: one frozen dataclass per message, its schema, key expression and msgpack round trip.
 
 Every payload is a msgpack map with the dataclass's field names plus ``"v"``
-(the schema version), so any Zenoh client can read it (docs/protocol.md).
-``decode`` validates the shape and types and raises :class:`ProtocolError` on
-anything else; the environment counts such messages as rejected and goes on.
+(the schema version), so any Zenoh client can read it (docs/protocol.md). The
+bus is hostile: ``decode`` refuses a payload over :data:`MAX_PAYLOAD` before
+unpacking it, unpacks with bounded lengths, and checks every field against the
+message's schema (type, range, finite numbers, list lengths, text lengths,
+known keys only) before any handler sees it. What it refuses raises
+:class:`ProtocolError`, whose ``code`` names the kind of fault for counting.
 
 Imports msgpack and the standard library only: robot processes load it.
 """
@@ -16,76 +19,76 @@ from typing import ClassVar
 
 import msgpack
 
-VERSION = 1
+from environment.schema import MAX_TASKS as MAX_TASKS
+from environment.schema import MAX_TEXT as MAX_TEXT
+from environment.schema import AnyMap, Field, Float, Int, Map, Numbers, Text
+from environment.schema import Limits as Limits
+from environment.schema import ProtocolError as ProtocolError
+
+VERSION = 2
 PREFIX = "swarm"
+MAX_PAYLOAD = 64 * 1024  # bytes: larger payloads are refused (and counted) before decoding
+HUB_DROP_BYTES = 1 << 20  # and the hub's Zenoh low_pass_filter drops these unseen
+MAX_ROBOTS = 1_000_000
+MAX_TICK = 2**62
+MAX_DELAY_MS = 3_600_000.0
+_UNPACK_LIMITS = dict(
+    max_str_len=MAX_PAYLOAD, max_bin_len=MAX_PAYLOAD, max_array_len=4 * MAX_TASKS, max_map_len=64
+)
 
 
-class ProtocolError(ValueError):
-    """A payload that is not a valid message of the expected type; the text says why."""
-
-
-def _is_int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _is_number(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)
-
-
-def _is_numbers(x) -> bool:
-    return isinstance(x, list) and all(_is_number(v) for v in x)
-
-
-_CHECKS = {
-    "int": _is_int,
-    "float": _is_number,
-    "str": lambda x: isinstance(x, str),
-    "bool": lambda x: isinstance(x, bool),
-    "list[float]": _is_numbers,
-    "dict": lambda x: isinstance(x, dict),
-}
+ROBOT = Int(0, MAX_ROBOTS - 1, "n_robots")
+TICK = Int(0, MAX_TICK)
+TASK = Int(-1, MAX_TASKS - 1, "n_tasks")  # -1: idle, or none
+NONCE = Int(0, 2**63 - 1)  # a robot process's random incarnation number
+DELAY = Float(0.0, MAX_DELAY_MS)
 
 
 class Message:
-    """Base of all wire messages: encode/decode with validation."""
+    """Base of all wire messages: encode, and decode with the class's ``SCHEMA``."""
 
     kind: ClassVar[str]
-    _fields: ClassVar[tuple[tuple[str, object], ...]]
-
-    def __init_subclass__(cls, **kwargs) -> None:
-        super().__init_subclass__(**kwargs)
+    SCHEMA: ClassVar[dict[str, Field]]
 
     def encode(self) -> bytes:
-        body = {f: getattr(self, f) for f, _ in self._spec()}
+        body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         body["v"] = VERSION
         return msgpack.packb(body, use_bin_type=True)
 
     @classmethod
-    def _spec(cls) -> tuple[tuple[str, object], ...]:
-        spec = cls.__dict__.get("_spec_cache")
-        if spec is None:
-            spec = tuple((f.name, _CHECKS[f.type]) for f in dataclasses.fields(cls))
-            cls._spec_cache = spec
-        return spec
-
-    @classmethod
-    def decode(cls, payload: bytes):
+    def decode(cls, payload: bytes, limits: Limits | None = None):
+        """The message in ``payload``, checked in full; ProtocolError for anything else."""
+        limits = limits or Limits()
+        if not isinstance(payload, bytes | bytearray):
+            raise ProtocolError(f"{cls.kind}: payload is not bytes", "wrong_type")
+        if len(payload) > MAX_PAYLOAD:
+            raise ProtocolError(
+                f"{cls.kind}: payload of {len(payload)} bytes, at most {MAX_PAYLOAD}", "too_large"
+            )
         try:
-            body = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+            body = msgpack.unpackb(payload, raw=False, strict_map_key=True, **_UNPACK_LIMITS)
         except Exception as err:  # msgpack raises several unrelated types
-            raise ProtocolError(f"{cls.kind}: not msgpack ({type(err).__name__})") from None
+            raise ProtocolError(
+                f"{cls.kind}: not msgpack ({type(err).__name__})", "not_msgpack"
+            ) from None
         if not isinstance(body, dict):
-            raise ProtocolError(f"{cls.kind}: expected a map, got {type(body).__name__}")
+            raise ProtocolError(f"{cls.kind}: expected a map, got {type(body).__name__}", "not_map")
         if body.get("v") != VERSION:
-            raise ProtocolError(f"{cls.kind}: schema version {body.get('v')!r}, expected {VERSION}")
+            raise ProtocolError(
+                f"{cls.kind}: schema version {body.get('v')!r:.20}, expected {VERSION}",
+                "bad_version",
+            )
+        unknown = [k for k in body if k != "v" and k not in cls.SCHEMA]
+        if unknown:
+            raise ProtocolError(f"{cls.kind}: unknown fields {unknown!r:.80}", "unknown_key")
         values = {}
-        for name, check in cls._spec():
+        for name, schema in cls.SCHEMA.items():
             if name not in body:
-                raise ProtocolError(f"{cls.kind}: missing field {name!r}")
-            value = body[name]
-            if not check(value):
-                raise ProtocolError(f"{cls.kind}: field {name!r} has a wrong type: {value!r:.60}")
-            values[name] = value
+                raise ProtocolError(f"{cls.kind}: missing field {name!r}", "missing_field")
+            try:
+                values[name] = schema.check(name, body[name], limits)
+            except ProtocolError as err:
+                raise ProtocolError(f"{cls.kind}: {err}", err.code) from None
         return cls(**values)
 
 
@@ -94,13 +97,21 @@ class Message:
 
 @dataclass(frozen=True)
 class Hello(Message):
-    """A robot asks to join (repeated until it is welcomed)."""
+    """A robot asks to join (repeated until it is welcomed or refused)."""
 
     kind: ClassVar[str] = "hello"
+    SCHEMA: ClassVar = {
+        "robot": Int(0, MAX_ROBOTS - 1),  # any id: the environment refuses one not in its run
+        "pid": Int(0, 2**31 - 1),
+        "host": Text(),
+        "version": Text(max_len=64),
+        "nonce": NONCE,
+    }
     robot: int
     pid: int
     host: str
     version: str
+    nonce: int  # this process's incarnation: the environment admits one per id
 
 
 @dataclass(frozen=True)
@@ -108,12 +119,32 @@ class Choice(Message):
     """A robot's decision for ``tick`` and the state it decided with."""
 
     kind: ClassVar[str] = "choice"
+    SCHEMA: ClassVar = {
+        "tick": TICK,
+        "robot": ROBOT,
+        "task": TASK,
+        "state": Numbers(),
+        "obs_delay_ms": DELAY,
+        "choice_delay_ms": DELAY,
+        "nonce": NONCE,
+    }
     tick: int
     robot: int
     task: int
     state: list[float]
     obs_delay_ms: float  # injected delay the robot held the observation for
     choice_delay_ms: float  # injected delay before this message was sent
+    nonce: int
+
+
+LOSS_DETAIL = Map(
+    {
+        "message": Text(("obs", "choice")),
+        "task": TASK,
+        "state": Numbers(),
+        "obs_delay_ms": DELAY,
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -121,10 +152,18 @@ class Report(Message):
     """Instrumentation: a fault the robot injected on itself (never subject to injection)."""
 
     kind: ClassVar[str] = "report"
+    SCHEMA: ClassVar = {
+        "tick": TICK,
+        "robot": ROBOT,
+        "fault": Text(("loss",)),
+        "detail": LOSS_DETAIL,
+        "nonce": NONCE,
+    }
     tick: int
     robot: int
     fault: str  # "loss"
-    detail: dict  # e.g. {"message": "obs"} or {"message": "choice", "task": 2, "state": [...]}
+    detail: dict  # {"message": "obs"} or {"message": "choice", "task": 2, "state": [...]}
+    nonce: int
 
 
 # --- environment to robot -------------------------------------------------------------------
@@ -132,12 +171,30 @@ class Report(Message):
 
 @dataclass(frozen=True)
 class Welcome(Message):
-    """The environment admits a robot and hands it the run's configuration."""
+    """The environment admits the robot process ``nonce`` and hands it the run's configuration."""
 
     kind: ClassVar[str] = "welcome"
+    SCHEMA: ClassVar = {
+        "robot": ROBOT,
+        "tick": Int(-1, MAX_TICK),
+        "nonce": NONCE,
+        "config": AnyMap(),
+    }
     robot: int
     tick: int
+    nonce: int
     config: dict
+
+
+@dataclass(frozen=True)
+class Refuse(Message):
+    """The environment refuses the robot process ``nonce`` (its id is taken, say); it leaves."""
+
+    kind: ClassVar[str] = "refuse"
+    SCHEMA: ClassVar = {"robot": ROBOT, "nonce": NONCE, "reason": Text(max_len=4 * MAX_TEXT)}
+    robot: int
+    nonce: int
+    reason: str
 
 
 @dataclass(frozen=True)
@@ -150,6 +207,14 @@ class Obs(Message):
     """
 
     kind: ClassVar[str] = "obs"
+    SCHEMA: ClassVar = {
+        "tick": TICK,
+        "robot": ROBOT,
+        "loads": Numbers(0.0),
+        "feedback_tick": Int(-1, MAX_TICK),
+        "feedback_task": TASK,
+        "feedback_reward": Int(0, 1),
+    }
     tick: int
     robot: int
     loads: list[float]
@@ -163,15 +228,18 @@ class Kill(Message):
     """Injected crash: the robot dies at once (SIGKILL on itself), as a real crash would."""
 
     kind: ClassVar[str] = "kill"
+    SCHEMA: ClassVar = {"robot": ROBOT, "tick": TICK}
     robot: int
     tick: int
 
 
 @dataclass(frozen=True)
 class Control(Message):
-    """Broadcast to every robot: ``stop`` ends the run."""
+    """To one robot: ``stop`` ends its run."""
 
     kind: ClassVar[str] = "control"
+    SCHEMA: ClassVar = {"robot": ROBOT, "command": Text(("stop",)), "reason": Text()}
+    robot: int
     command: str
     reason: str
 
@@ -185,16 +253,12 @@ def robot_key(run: str, robot: int | str, kind: str) -> str:
 
 
 def to_robot_key(run: str, robot: int | str, kind: str) -> str:
-    """Environment to one robot: ``swarm/<run>/to/<id>/{welcome,obs,kill}``."""
+    """Environment to one robot: ``swarm/<run>/to/<id>/{welcome,refuse,obs,kill,control}``."""
     return f"{PREFIX}/{run}/to/{robot}/{kind}"
 
 
-def control_key(run: str) -> str:
-    return f"{PREFIX}/{run}/control"
-
-
 def alive_key(run: str, robot: int | str) -> str:
-    """Liveliness token of a robot: present while its process lives."""
+    """Liveliness token of a robot (or ``env``): present while its process lives."""
     return f"{PREFIX}/{run}/alive/{robot}"
 
 
@@ -206,28 +270,36 @@ def topic_key(run: str, topic: str) -> str:
 def parse_robot_key(key: str) -> tuple[int, str]:
     """``swarm/<run>/robot/<id>/<kind>`` (or ``.../alive/<id>``) to ``(id, kind)``."""
     parts = key.split("/")
-    try:
-        if len(parts) == 4 and parts[2] == "alive":
-            return int(parts[3]), "alive"
-        if len(parts) == 5 and parts[2] == "robot":
-            return int(parts[3]), parts[4]
-    except ValueError:
-        pass
-    raise ProtocolError(f"not a robot key: {key!r}")
+    if len(parts) == 4 and parts[2] == "alive" and _is_id(parts[3]):
+        return int(parts[3]), "alive"
+    if len(parts) == 5 and parts[2] == "robot" and _is_id(parts[3]):
+        return int(parts[3]), parts[4]
+    raise ProtocolError(f"not a robot key: {key!r:.120}", "bad_key")
 
 
-BY_KIND = {cls.kind: cls for cls in (Hello, Choice, Report, Welcome, Obs, Kill, Control)}
+def _is_id(text: str) -> bool:
+    return text.isascii() and text.isdigit() and len(text) <= 7 and int(text) < MAX_ROBOTS
+
+
+BY_KIND = {cls.kind: cls for cls in (Hello, Choice, Report, Welcome, Refuse, Obs, Kill, Control)}
 FROM_ROBOTS = {cls.kind: cls for cls in (Hello, Choice, Report)}
+TO_ROBOTS = {cls.kind: cls for cls in (Welcome, Refuse, Obs, Kill, Control)}
 
 
-def decode_from_robot(key: str, payload: bytes) -> tuple[int, str, Message]:
+def decode_from_robot(
+    key: str, payload: bytes, limits: Limits | None = None
+) -> tuple[int, str, Message]:
     """A sample the environment received: (robot id of its key, kind, message).
 
-    ProtocolError for a key that is no robot's, a kind robots do not send, or a
-    payload that is not a valid message of that kind.
+    ProtocolError for a key that is no robot's, a kind robots do not send, a
+    payload that is not a valid message of that kind, or a message whose
+    ``robot`` is not the id in its key.
     """
     robot, kind = parse_robot_key(key)
     cls = FROM_ROBOTS.get(kind)
     if cls is None:
-        raise ProtocolError(f"unknown message kind {kind!r}")
-    return robot, kind, cls.decode(payload)
+        raise ProtocolError(f"unknown message kind {kind!r:.40}", "unknown_kind")
+    msg = cls.decode(payload, limits)
+    if msg.robot != robot:
+        raise ProtocolError(f"robot id {msg.robot} does not match its key ({robot})", "id_mismatch")
+    return robot, kind, msg

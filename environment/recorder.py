@@ -23,6 +23,8 @@ from typing import Any
 import orjson
 from mcap.writer import CompressionType, Writer
 
+from environment.digest import SUMMARY, LogDigest
+
 _INT, _NUM, _BOOL = {"type": "integer"}, {"type": "number"}, {"type": "boolean"}
 _INTS, _NUMS = {"type": "array", "items": _INT}, {"type": "array", "items": _NUM}
 
@@ -169,6 +171,7 @@ class Recorder:
         self._channel_schemas: dict[str, str] = {}
         self._schema_ids: dict[str, int] = {}
         self._count = 0
+        self._digest = LogDigest()
         self._closed = False
         self._lock = threading.Lock()
         stream = open(self.path, "wb")  # noqa: SIM115 (closed by the finalizer)
@@ -176,6 +179,7 @@ class Recorder:
         self._writer.start(profile="", library="swarm")
         if run:
             self._writer.add_metadata("run", run)
+            self._digest.metadata("run", run)
         self._writer.flush()  # header and metadata reach the file before any message
         stop = threading.Event()
         args = (flush_s, self._writer, self._lock, stop)
@@ -219,6 +223,8 @@ class Recorder:
                 log_time_ns if publish_time_ns is None else publish_time_ns,
             )
             self._count += 1
+            if topic != SUMMARY:
+                self._digest.message(topic, log_time_ns, data)
 
     def _channel(self, topic: str, schema: str | None) -> int:
         name = schema or schema_name_for(topic)
@@ -247,6 +253,12 @@ class Recorder:
         record = {str(k): _as_text(v) for k, v in data.items()}
         with self._lock:
             self._writer.add_metadata(name, record)
+            self._digest.metadata(name, record)
+
+    def digest(self) -> dict:
+        """The digest of everything written so far (environment.digest), for the summary."""
+        with self._lock:
+            return self._digest.record()
 
     def flush(self) -> None:
         """Finish the open chunk and hand it to the OS now (the flusher does it anyway)."""

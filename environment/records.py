@@ -52,10 +52,10 @@ def obs(tick, loads, *, reward=None, performed=None, **extra) -> dict:
     return {**body, **extra}
 
 
-def fault(tick, kind: str, robot=None, **detail) -> dict:
+def fault(tick, kind: str, robot=None, detail: dict | None = None) -> dict:
     return {
         "tick": int(tick),
         "kind": kind,
         "robot": None if robot is None else int(robot),
-        "detail": detail,
+        "detail": detail or {},
     }

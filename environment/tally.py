@@ -34,20 +34,20 @@ class Tally:
     expected: set[int] = field(default_factory=set)  # lockstep: members still to answer
     counted: dict[int, Counted] = field(default_factory=dict)
 
-    def check(self, robot: int, tick: int, task: int, members) -> str | None:
-        """Why this choice must be rejected, or None if it is acceptable."""
+    def check(self, robot: int, tick: int, task: int, members) -> tuple[str, str | None]:
+        """(fault code, why) this choice must be rejected, or ("", None) if it is acceptable."""
         if robot not in members:
-            return f"robot {robot} is not a member of the run (never joined, left or crashed)"
+            return "not_member", f"robot {robot} is not a member (never joined, left or crashed)"
         if not -1 <= task < self.n_tasks:
-            return f"unknown task index {task} (tasks are 0..{self.n_tasks - 1}, -1 idle)"
+            return "unknown_task", f"unknown task index {task} (tasks are 0..{self.n_tasks - 1})"
         if tick > self.tick:
-            return f"choice for future tick {tick} (open tick is {self.tick})"
+            return "future_tick", f"choice for future tick {tick} (open tick is {self.tick})"
         if tick < self.tick - 1:
-            return f"choice for tick {tick}, long gone (open tick is {self.tick})"
+            return "long_gone", f"choice for tick {tick}, long gone (open tick is {self.tick})"
         previous = self.counted.get(robot)
         if previous is not None and previous.decided_tick == tick:
-            return f"duplicate choice for tick {tick}"
-        return None
+            return "duplicate", f"duplicate choice for tick {tick}"
+        return "", None
 
     def offer(self, robot: int, tick: int, task: int) -> str:
         """Record an accepted choice; returns how it counts (IN_TIME, LATE or DROPPED)."""

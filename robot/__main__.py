@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from environment import pki
+from environment.acl import robot_name
+from environment.errors import PkiError
 from robot.node import run_robot
 
 
@@ -16,10 +19,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-id", required=True, help="the run to join")
     parser.add_argument("--id", type=int, required=True, help="this robot's id (>= 0)")
     parser.add_argument("--lease-ms", type=int, help="Zenoh lease: how soon a dead link is seen")
+    parser.add_argument("--pki", help="a secure run's certificates (swarm pki init)")
     args = parser.parse_args(argv)
     if args.id < 0:
         parser.error(f"--id must be >= 0: {args.id}")
-    return run_robot(args.connect, args.run_id, args.id, args.lease_ms)
+    tls = None
+    if args.pki:
+        try:
+            tls = pki.files(args.pki, robot_name(args.id))
+        except PkiError as err:
+            parser.error(str(err))
+    return run_robot(args.connect, args.run_id, args.id, args.lease_ms, tls)
 
 
 if __name__ == "__main__":

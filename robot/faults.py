@@ -21,8 +21,19 @@ class FaultParams:
     delay_ms: float = 0.0  # mean delivery delay of each message
     jitter_ms: float = 0.0  # delay uniform in [mean - jitter, mean + jitter], floored at 0
 
+    def __post_init__(self) -> None:
+        if not 0 <= self.loss < 1:
+            raise ValueError(f"'loss' must be a probability in [0, 1): {self.loss}")
+        for name in ("delay_ms", "jitter_ms"):
+            value = getattr(self, name)
+            if not 0 <= value <= 3_600_000:
+                raise ValueError(f"{name!r} must be in [0, 3600000] ms: {value}")
+
     @classmethod
     def from_dict(cls, data: dict) -> FaultParams:
+        """From a welcome's ``faults`` map; ValueError or TypeError for anything unusable."""
+        if not isinstance(data, dict):
+            raise TypeError(f"faults must be a map: {data!r:.60}")
         return cls(**{k: float(data.get(k, 0.0)) for k in ("loss", "delay_ms", "jitter_ms")})
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import heapq
 import os
+import secrets
 import signal
 import socket
 import sys
@@ -23,7 +24,7 @@ import time
 import numpy as np
 import zenoh
 
-from environment import bus
+from environment import bus, pki
 from environment import protocol as wire
 from robot import policy as core
 from robot.faults import FaultParams, Injector
@@ -37,12 +38,19 @@ class Stop(Exception):
     """Raised by the signal handler to unwind the loop cleanly."""
 
 
+class Refused(Exception):
+    """The environment refused this robot process (its id is taken, say); the text says why."""
+
+
 class RobotNode:
     """One robot: its Zenoh entities, its policy state, its injected faults."""
 
     def __init__(self, session, run_id: str, robot: int) -> None:
         self.run_id, self.robot = run_id, robot
         self.session = session
+        self.nonce = secrets.randbits(63)  # this process's incarnation, in every message it sends
+        self.limits = wire.Limits()  # the task count is known once welcomed
+        self.heard_tick = -1  # the newest tick the environment is known to have opened
         self.inbox = bus.declare_fifo_subscriber(session, wire.to_robot_key(run_id, robot, "*"))
         key = lambda kind: wire.robot_key(run_id, robot, kind)  # noqa: E731
         self.pub_hello = bus.declare_reliable_publisher(session, key("hello"))
@@ -77,7 +85,8 @@ class RobotNode:
     # --- lifecycle ------------------------------------------------------------------------
 
     def join(self) -> None:
-        hello = wire.Hello(self.robot, os.getpid(), socket.gethostname(), _version()).encode()
+        host = socket.gethostname()[: wire.MAX_TEXT]
+        hello = wire.Hello(self.robot, os.getpid(), host, _version(), self.nonce).encode()
         # Polls rather than a timed drain: a timed wait would leave a helper thread handing
         # over every later message (one thread switch more per tick; see environment.bus).
         next_hello = 0.0
@@ -90,16 +99,31 @@ class RobotNode:
             time.sleep(JOIN_POLL_S)
 
     def _welcome(self, msg: wire.Welcome) -> None:
-        config = msg.config
-        self.params = core.PolicyParams(**config["policy"])
-        self.algorithm = config["algorithm"]
-        self.keys = core.RobotKeys.make(
-            int(config["seed"]), np.array([self.robot]), self.params.n_tasks
-        )
-        self.state = core.initial_state(self.params, self.keys)
-        self.faults = Injector(
-            FaultParams.from_dict(config.get("faults", {})), int(config["seed"]), self.robot
-        )
+        """Take the run's configuration; a welcome that is not for this process, or whose
+        configuration cannot be used, is ignored (the robot goes on saying hello)."""
+        if msg.robot != self.robot or msg.nonce != self.nonce:
+            return
+        try:
+            config = msg.config
+            seed = config["seed"]
+            if not (isinstance(seed, int) and 0 <= seed < 2**63):
+                raise ValueError(f"seed must be an integer in [0, 2**63): {seed!r:.40}")
+            params = core.PolicyParams(**config["policy"])
+            if params.n_tasks > wire.MAX_TASKS:
+                raise ValueError(f"{params.n_tasks} tasks, at most {wire.MAX_TASKS}")
+            faults = FaultParams.from_dict(config.get("faults", {}))
+        except (KeyError, TypeError, ValueError) as err:
+            print(
+                f"robot {self.robot}: ignored a welcome it cannot use: {err!s:.200}",
+                file=sys.stderr,
+            )
+            return
+        self.keys = core.RobotKeys.make(seed, np.array([self.robot]), params.n_tasks)
+        self.state = core.initial_state(params, self.keys)
+        self.faults = Injector(faults, seed, self.robot)
+        self.limits = wire.Limits(n_tasks=params.n_tasks)
+        self.heard_tick = msg.tick
+        self.params = params
 
     def run(self) -> None:
         self.join()
@@ -117,20 +141,30 @@ class RobotNode:
     # --- messages -------------------------------------------------------------------------
 
     def _dispatch(self, sample) -> None:
+        """Act on a message addressed to this robot, checked in full; ignore anything else."""
         kind = str(sample.key_expr).rsplit("/", 1)[-1]
-        cls = wire.BY_KIND.get(kind)
+        cls = wire.TO_ROBOTS.get(kind)
         if cls is None:
             return
         try:
-            msg = cls.decode(sample.payload.to_bytes())
+            msg = cls.decode(sample.payload.to_bytes(), self.limits)
         except wire.ProtocolError as err:
             print(f"robot {self.robot}: ignored a bad {kind} message: {err}", file=sys.stderr)
             return
+        if msg.robot != self.robot:
+            return  # names another robot: not for this one, whatever key it came on
         if isinstance(msg, wire.Welcome):
             if self.params is None:
                 self._welcome(msg)
-        elif isinstance(msg, wire.Obs) and self.params is not None:
-            self._receive_obs(msg)
+        elif isinstance(msg, wire.Refuse):
+            if msg.nonce == self.nonce:
+                raise Refused(msg.reason)
+        elif isinstance(msg, wire.Obs):
+            # Ticks come one by one: an observation beyond the next one is forged or garbled,
+            # and acting on it would make the robot ignore every real one after it.
+            if self.params is not None and msg.tick <= self.heard_tick + 1:
+                self.heard_tick = max(self.heard_tick, msg.tick)
+                self._receive_obs(msg)
         elif isinstance(msg, wire.Kill):
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
         elif isinstance(msg, wire.Control) and msg.command == "stop":
@@ -169,14 +203,14 @@ class RobotNode:
             )
             return
         delay = self.faults.delay_ms(obs.tick, outbound=True)
-        choice = wire.Choice(obs.tick, self.robot, task, state, obs_delay_ms, delay)
+        choice = wire.Choice(obs.tick, self.robot, task, state, obs_delay_ms, delay, self.nonce)
         if delay > 0:
             self._hold(delay, "choice", choice)
         else:
             self.pub_choice.put(choice.encode())
 
     def _report(self, tick: int, detail: dict) -> None:
-        self.pub_report.put(wire.Report(tick, self.robot, "loss", detail).encode())
+        self.pub_report.put(wire.Report(tick, self.robot, "loss", detail, self.nonce).encode())
 
     def _hold(self, delay_ms: float, kind: str, item) -> None:
         self._seq += 1
@@ -213,8 +247,15 @@ def _version() -> str:
         return "0+unknown"
 
 
-def run_robot(connect: str, run_id: str, robot: int, lease_ms: int | None = None) -> int:
-    """The whole life of one robot process; returns its exit code."""
+def run_robot(
+    connect: str,
+    run_id: str,
+    robot: int,
+    lease_ms: int | None = None,
+    tls: pki.TlsFiles | None = None,
+) -> int:
+    """The whole life of one robot process; returns its exit code (0 a normal end, 3 no bus,
+    4 refused by the environment). ``tls``: its certificate, for a secure run."""
 
     def on_signal(signum, _frame):
         raise Stop(signal.Signals(signum).name)
@@ -225,13 +266,17 @@ def run_robot(connect: str, run_id: str, robot: int, lease_ms: int | None = None
     node = None
     try:
         session = bus.open_session(
-            bus.make_config("client", connect=[connect], lease_ms=lease_ms), timeout_s=15.0
+            bus.make_config("client", connect=[connect], lease_ms=lease_ms, tls=tls),
+            timeout_s=15.0,
         )
         node = RobotNode(session, run_id, robot)
         node.run()
         return 0
     except Stop:
         return 0
+    except Refused as err:
+        print(f"robot {robot}: the environment refused it: {err}", file=sys.stderr)
+        return 4
     except bus.BusError as err:
         print(f"robot {robot}: {err}", file=sys.stderr)
         return 3

@@ -31,8 +31,11 @@ def message_counts(run: RunLog) -> dict:
         for c in choices:
             r[c[2]] += 1
         r["made"] = len(choices)
+    strangers = 0  # messages rejected from no robot of the run (an unknown id, a foreign key)
     for f in run.faults:
         kind, robot, detail = f.get("kind"), f.get("robot"), f.get("detail") or {}
+        if kind == "rejected" and robot is None:
+            strangers += _count(detail)
         if robot is None or kind not in ("loss", "delay", "rejected", "crash"):
             continue
         r = row(int(robot))
@@ -40,14 +43,24 @@ def message_counts(run: RunLog) -> dict:
             r["lost_obs" if detail.get("message") == "obs" else "lost_choices"] += 1
         elif kind == "crash":
             r["crashed"] = 1
+        elif kind == "delay":
+            r["delayed"] += 1
         else:
-            r["delayed" if kind == "delay" else "rejected"] += 1
+            r["rejected"] += _count(detail)
     for r in per.values():
         r["lost_choices"] = max(r["lost_choices"], r.pop("lost"))  # /fault events, or the records
         r["lost"] = r["lost_obs"] + r["lost_choices"]
         r["sent"] = r["made"] - r["lost_choices"]
     total = {k: sum(r[k] for r in per.values()) for k in _COUNTS}
+    total["rejected"] += strangers
+    total["rejected_strangers"] = strangers
     return {"per_robot": {str(k): v for k, v in sorted(per.items())}, "total": total}
+
+
+def _count(detail) -> int:
+    """Messages one `rejected` record stands for: one sender, kind and second (1 in old logs)."""
+    count = detail.get("count", 1) if isinstance(detail, dict) else 1
+    return count if isinstance(count, int) and not isinstance(count, bool) and count > 0 else 1
 
 
 def staleness(run: RunLog) -> dict:

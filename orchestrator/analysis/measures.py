@@ -181,6 +181,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
             "max": s["robots_on"][:n].max(axis=0).tolist() if n else None,
         },
         "policy": policy_summary(run),
+        "verified": None if run.verdict is None else run.verdict.ok,
+        "verification": None if run.verdict is None else run.verdict.text,
     }
     if run.emulated:
         msgs, stale = message_counts(run), staleness(run)

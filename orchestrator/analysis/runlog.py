@@ -14,6 +14,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages, read_metadata
+from orchestrator.analysis.verify import Seal, Verdict, judge
 from orchestrator.config import RunConfig
 
 COUNTED = ("in_time", "late")  # the choices that were work for a tick
@@ -32,6 +33,8 @@ class RunLog:
     faults: list[dict] = field(default_factory=list)
     summary: dict | None = None
     torn: str | None = None  # the TornLogWarning's text, if the log was torn
+    seal: Seal = field(default_factory=Seal)  # the digest as read (orchestrator.analysis.verify)
+    verdict: Verdict | None = None  # complete and unaltered? (read_run fills it in)
 
     @property
     def source(self) -> str:
@@ -42,9 +45,11 @@ class RunLog:
         return self.source == "emulator"
 
 
-def run_metadata(path: str | os.PathLike) -> tuple[dict, RunConfig]:
-    """The decoded `run` metadata record and the run's configuration; LogError if none."""
-    raw = read_metadata(path).get("run", {})
+def run_metadata(path: str | os.PathLike, records: dict | None = None) -> tuple[dict, RunConfig]:
+    """The decoded `run` metadata record and the run's configuration; LogError if none.
+
+    ``records``: the file's metadata records, if read already."""
+    raw = (read_metadata(path) if records is None else records).get("run", {})
     meta = {k: _decoded(v) for k, v in raw.items()}
     if "config" not in meta and isinstance(meta.get("run"), dict):
         meta = meta["run"]  # logs written by an early `swarm sim --out` nested the record
@@ -72,7 +77,8 @@ def read_run(path: str | os.PathLike) -> RunLog:
     A torn log is read up to its last complete message: ``torn`` holds the
     TornLogWarning's text, and the warning is raised as well.
     """
-    meta, cfg = run_metadata(path)
+    records = read_metadata(path)
+    meta, cfg = run_metadata(path, records)
     run = RunLog(os.fspath(path), meta, cfg)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TornLogWarning)
@@ -81,6 +87,7 @@ def read_run(path: str | os.PathLike) -> RunLog:
         if issubclass(w.category, TornLogWarning):
             run.torn = str(w.message)
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    run.verdict = judge(path, run.seal, records, torn=run.torn is not None)
     if not run.world:
         raise LogError(
             f"{run.path} has no /world messages: its run stopped before its first tick, "
@@ -100,7 +107,9 @@ def collect(run: RunLog, messages: Iterable) -> RunLog:
     last_state: dict[int, object] = {}
     kinds: dict[str, tuple[str, int]] = {}
     loads = json.loads
-    for topic, _, _, data in messages:
+    seal = run.seal.add
+    for topic, log_time_ns, _, data in messages:
+        seal(topic, log_time_ns, data)
         kind = kinds.get(topic)
         if kind is None:
             kind = kinds[topic] = _kind(topic)

@@ -58,6 +58,8 @@ def analyse_paths(paths: list[Path], *, with_series: bool = True) -> list[dict]:
             ) from None
         if run.torn:
             print(f"swarm: warning: {run.torn}", file=sys.stderr)
+        elif run.verdict is not None and run.verdict.ok is False:
+            print(f"swarm: warning: {run.verdict.text}", file=sys.stderr)
     return runs
 
 
@@ -151,6 +153,31 @@ def _reading(diff: dict, lower_better: bool | None) -> str:
         return "higher" if diff["estimate"] > 0 else "lower"
     better = (diff["estimate"] < 0) == lower_better
     return "better" if better else "worse"
+
+
+@log_app.command("verify")
+def verify(
+    path: Annotated[Path, typer.Argument(help="A run log (.mcap).", show_default=False)],
+    pki_dir: Annotated[
+        Path | None,
+        typer.Option("--pki", help="A secure run's certificates: check the log's signature too."),
+    ] = None,
+) -> None:
+    """Say whether a run log is complete and unaltered (its digest, and signature with --pki)."""
+    from orchestrator.analysis.verify import verify_log
+
+    ca = None
+    if pki_dir is not None:
+        ca = pki_dir / "ca.pem"
+        if not ca.is_file():
+            raise _fail(f"{ca} is missing: pass the directory 'swarm pki init' wrote (--pki)")
+    try:
+        verdict = verify_log(path, ca)
+    except LogError as err:
+        raise _fail(str(err)) from None
+    print(verdict.text)
+    if verdict.ok is not True:
+        raise typer.Exit(1)
 
 
 @log_app.command("recover")

@@ -32,7 +32,7 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import analyze, experiment, sim, up
+    from orchestrator.cli import analyze, experiment, pki, sim, up
 
     app.command("sim")(sim.sim)
     app.command("up")(up.up)
@@ -41,6 +41,7 @@ def _register() -> None:
     app.command("compare")(analyze.compare)
     app.add_typer(analyze.log_app, name="log")
     app.add_typer(experiment.app, name="experiment")
+    app.add_typer(pki.app, name="pki")
 
 
 _register()

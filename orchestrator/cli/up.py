@@ -47,6 +47,17 @@ def _parse_listen(text: str) -> tuple[str, int]:
     return match["host"], int(match["port"])
 
 
+PkiOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--pki",
+        help="A secure run: mutual TLS and access control with the certificates in this "
+        "directory (swarm pki init).",
+        rich_help_panel=EMU,
+    ),
+]
+LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
+
 LeaseOpt = Annotated[
     int | None,
     typer.Option(
@@ -146,6 +157,7 @@ def up(
         ),
     ] = 60.0,
     lease_ms: LeaseOpt = None,
+    pki_dir: PkiOpt = None,
     quiet: Annotated[bool, typer.Option(help="No live progress display.")] = False,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
@@ -170,6 +182,7 @@ def up(
             join_timeout_s=join_timeout_s,
             lease_ms=lease_ms,
             crashes=tuple(Crash.parse(c) for c in crash or ()),
+            pki_dir=None if pki_dir is None else str(pki_dir.resolve()),
         )
     except ConfigError as err:
         raise typer.BadParameter(o.option_name(str(err))) from None
@@ -186,6 +199,7 @@ def up(
             f"cannot start more robots ({spawn}) than the run has (--robots {robots})",
             param_hint="'--spawn'",
         )
+    _check_security(pki_dir, spawn, host)  # the certificates of the robots started here
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{run_id}.mcap"
     if log_path.exists():
@@ -217,6 +231,27 @@ def up(
         raise typer.Exit(1)
 
 
+def _check_security(pki_dir: Path | None, spawn: int, host: str) -> None:
+    """A secure run needs the certificates of everyone started here; an open one on a
+    network gets a warning."""
+    if pki_dir is None:
+        if host not in LOOPBACK:
+            print(
+                f"swarm: warning: listening on {host} without --pki: anyone who can reach it "
+                "can join the run, read its configuration and send it anything; see "
+                "docs/security.md for a secure run",
+                file=sys.stderr,
+            )
+        return
+    from environment import pki
+    from environment.errors import PkiError
+
+    try:
+        pki.check_run(pki_dir, spawn)
+    except PkiError as err:
+        raise typer.BadParameter(str(err), param_hint="'--pki'") from None
+
+
 def robot(
     connect: Annotated[
         str, typer.Option(help="The environment's endpoint, e.g. tcp/192.168.1.10:7447.")
@@ -224,6 +259,7 @@ def robot(
     run_id: Annotated[str, typer.Option(help="The run to join (printed by 'swarm up').")],
     ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
     lease_ms: LeaseOpt = None,
+    pki_dir: PkiOpt = None,
 ) -> None:
     """Start robot processes on this machine for a run whose environment runs elsewhere."""
     from environment.bus import check_endpoint
@@ -237,7 +273,24 @@ def robot(
         robot_ids = parse_ids(ids)
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--ids'") from None
-    fleet = RobotFleet(connect, run_id, lease_ms)
+    if pki_dir is not None:
+        from environment import pki
+        from environment.acl import robot_name
+        from environment.errors import PkiError
+
+        try:
+            for robot_id in robot_ids:
+                pki.files(pki_dir, robot_name(robot_id))
+        except PkiError as err:
+            raise typer.BadParameter(str(err), param_hint="'--pki'") from None
+        if not connect.startswith("tls/"):
+            raise typer.BadParameter(
+                f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
+                param_hint="'--connect'",
+            )
+    fleet = RobotFleet(
+        connect, run_id, lease_ms, None if pki_dir is None else str(pki_dir.resolve())
+    )
     fleet.start(robot_ids)
     print(
         f"started {len(robot_ids)} robots on {socket.gethostname()} for run {run_id} at {connect}",

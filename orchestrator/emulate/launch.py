@@ -42,17 +42,24 @@ def _stop_forkserver() -> None:
             stop()
 
 
-def _robot_main(connect: str, run_id: str, robot: int, lease_ms: int | None) -> None:
+def _robot_main(connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir) -> None:
+    from environment import pki
+    from environment.acl import robot_name
     from robot.node import run_robot
 
-    sys.exit(run_robot(connect, run_id, robot, lease_ms))
+    tls = None if pki_dir is None else pki.files(pki_dir, robot_name(robot))
+    sys.exit(run_robot(connect, run_id, robot, lease_ms, tls))
 
 
 class RobotFleet:
-    """The robot processes this machine runs for one run."""
+    """The robot processes this machine runs for one run (``pki_dir``: a secure run's
+    certificates, each robot presenting its own)."""
 
-    def __init__(self, connect: str, run_id: str, lease_ms: int | None = None) -> None:
+    def __init__(
+        self, connect: str, run_id: str, lease_ms: int | None = None, pki_dir: str | None = None
+    ) -> None:
         self.connect, self.run_id, self.lease_ms = connect, run_id, lease_ms
+        self.pki_dir = pki_dir
         self.processes: dict[int, multiprocessing.Process] = {}
 
     def start(self, ids: Iterable[int]) -> None:
@@ -60,7 +67,7 @@ class RobotFleet:
         for robot in ids:
             proc = ctx.Process(
                 target=_robot_main,
-                args=(self.connect, self.run_id, robot, self.lease_ms),
+                args=(self.connect, self.run_id, robot, self.lease_ms, self.pki_dir),
                 name=f"robot-{robot}",
                 daemon=False,
             )

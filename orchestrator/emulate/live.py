@@ -20,8 +20,10 @@ from environment import protocol as wire
 
 
 class Watcher:
-    def __init__(self, connect: str, run_id: str, hub_alive=lambda: True, timeout_s: float = 30.0):
-        self.session = _connect(connect, hub_alive, timeout_s)
+    def __init__(
+        self, connect: str, run_id: str, hub_alive=lambda: True, timeout_s: float = 30.0, tls=None
+    ):
+        self.session = _connect(connect, hub_alive, timeout_s, tls)
         self.latest: dict[str, bytes] = {}
         self._subs = [
             self.session.declare_subscriber(wire.topic_key(run_id, topic), self._keeper(topic))
@@ -52,12 +54,14 @@ class Watcher:
         self.session.close()
 
 
-def _connect(connect: str, hub_alive, timeout_s: float):
-    """A client session to the hub, retried while the hub's process is alive."""
+def _connect(connect: str, hub_alive, timeout_s: float, tls=None):
+    """A client session to the hub, retried while the hub's process is alive (``tls``: the
+    watcher's certificate, in a secure run)."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return bus.open_session(bus.make_config("client", connect=[connect]), timeout_s=0.5)
+            config = bus.make_config("client", connect=[connect], tls=tls)
+            return bus.open_session(config, timeout_s=0.5)
         except bus.BusError:
             if not hub_alive() or time.monotonic() > deadline:
                 raise

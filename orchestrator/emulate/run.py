@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from environment import bus
+from environment import bus, pki
 from environment.emulation import Emulation
 from orchestrator.config import RunConfig
 from orchestrator.emulate.launch import EnvironmentProcess, RobotFleet, send_signal
@@ -37,8 +37,9 @@ def run_emulation(
     started_ns = time.time_ns()
     if port == 0:
         port = bus.free_tcp_port() if host in ("127.0.0.1", "localhost") else 7447
-    listen = bus.endpoint(host, port)
-    connect = bus.endpoint("127.0.0.1" if host in ("0.0.0.0", "localhost") else host, port)
+    proto = "tcp" if emu.pki_dir is None else "tls"
+    listen = bus.endpoint(host, port, proto)
+    connect = bus.endpoint("127.0.0.1" if host in ("0.0.0.0", "localhost") else host, port, proto)
     config = cfg.to_dict()
     metadata = {
         "config": config,
@@ -56,14 +57,15 @@ def run_emulation(
     with tempfile.NamedTemporaryFile("w", suffix=".json", prefix="swarm-spec-", delete=False) as f:
         json.dump(spec, f)
     env = EnvironmentProcess(listen, run_id, f.name, str(log_path))
-    fleet = RobotFleet(connect, run_id, emu.lease_ms)
+    fleet = RobotFleet(connect, run_id, emu.lease_ms, emu.pki_dir)
     watcher = None
     interrupted = False
     try:
         fleet.start(range(spawn))
         from orchestrator.emulate.live import Watcher
 
-        watcher = Watcher(connect, run_id, hub_alive=lambda: env.poll() is None)
+        tls = None if emu.pki_dir is None else pki.files(emu.pki_dir, "watcher")
+        watcher = Watcher(connect, run_id, hub_alive=lambda: env.poll() is None, tls=tls)
         _watch(env, watcher, run_id, cfg, live)
     except bus.BusError:
         pass  # the environment died before its hub was up: its own error says why

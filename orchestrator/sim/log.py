@@ -89,6 +89,7 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
                 "cleared": bool(result.cleared[0]),
                 "makespan": int(result.makespan[0]) if result.cleared[0] else None,
                 "ticks": int(result.makespan[0]),
+                "digest": log.digest(),
             },
             log_time_ns=start_ns + int(result.makespan[0]) * TICK_NS,
         )

@@ -97,8 +97,11 @@ def test_a_torn_log_warns_and_log_recover_fixes_it(swarm, tmp_path):
     done = swarm.run("log", "recover", str(torn), str(tmp_path / "fixed.mcap"))
     assert done.returncode == 0 and "recovered" in done.stdout, done.stderr
     done = swarm.run("analyze", str(tmp_path / "fixed.mcap"), "--json")
-    assert done.returncode == 0 and done.stderr == "", done.stderr
-    assert not json.loads(done.stdout)["runs"][0]["torn"]
+    # valid now, and still said to be incomplete: its run never wrote its summary
+    assert done.returncode == 0 and "is torn" not in done.stderr, done.stderr
+    assert "incomplete" in done.stderr and len(done.stderr.splitlines()) == 1, done.stderr
+    fixed = json.loads(done.stdout)["runs"][0]
+    assert not fixed["torn"] and fixed["verified"] is False
     again = swarm.run("log", "recover", str(torn), str(tmp_path / "fixed.mcap"))
     assert again.returncode == 2 and "--force" in again.stderr
 

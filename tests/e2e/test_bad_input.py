@@ -82,19 +82,32 @@ def test_malformed_messages_on_the_bus_are_rejected_and_logged(swarm, tmp_path):
         while status.get("phase") != "running" or status.get("tick", 0) < 5:
             assert time.monotonic() < deadline, "the run did not start"
             time.sleep(0.05)
+        # a real choice of robot 1 (anyone can read a plain run): its process's nonce
+        real = bus.declare_fifo_subscriber(session, wire.robot_key("bad", 1, "choice"))
+        nonce = wire.Choice.decode(bus.drain(real, 30)[0].payload.to_bytes()).nonce
+        real.undeclare()
         tick = status["tick"]
         key = wire.robot_key("bad", 1, "choice")
         good = dict(
-            v=1, tick=tick, robot=1, task=0, state=[1.0] * 4, obs_delay_ms=0.0, choice_delay_ms=0.0
+            v=wire.VERSION,
+            tick=tick,
+            robot=1,
+            task=0,
+            state=[1.0] * 4,
+            obs_delay_ms=0.0,
+            choice_delay_ms=0.0,
+            nonce=nonce,
         )
         bad = [
             b"\xc1\x00garbage",  # not msgpack
             msgpack.packb([1, 2, 3]),  # not a map
             msgpack.packb({**good, "task": "zero"}),  # wrong type
             msgpack.packb({**good, "task": 17}),  # unknown task index
+            msgpack.packb({**good, "state": [1.0] * 3}),  # a state of another task count
             msgpack.packb({**good, "tick": 0}),  # a tick long gone
             msgpack.packb({**good, "robot": 2}),  # id does not match its key
             msgpack.packb({**good, "v": 99}),  # unknown schema version
+            msgpack.packb({**good, "nonce": nonce + 1}),  # not from robot 1's process
         ]
         for payload in bad:
             session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -111,19 +124,28 @@ def test_malformed_messages_on_the_bus_are_rejected_and_logged(swarm, tmp_path):
         for m in iter_messages(tmp_path / "logs" / "bad.mcap", topics="/fault")
         if m.data["kind"] == "rejected"
     ]
-    reasons = " | ".join(r["detail"]["reason"] for r in rejected)
-    assert summary["rejected"] == len(rejected) >= 8, reasons
-    for needle in (
-        "not msgpack",
-        "expected a map",
-        "wrong type",
-        "unknown task index",
-        "long gone",
-        "does not match its key",
-        "schema version",
-        "not a robot key",
-    ):
-        assert needle in reasons
+    # a few records (one per sender, message kind and second), however many messages
+    assert 1 <= len(rejected) <= 4, rejected
+    assert summary["rejected"] == sum(r["detail"]["count"] for r in rejected) == 10
+    codes = collections.Counter()
+    for r in rejected:
+        codes.update(r["detail"]["codes"])
+    assert codes == {
+        "not_msgpack": 1,
+        "not_map": 1,
+        "wrong_type": 1,
+        "out_of_range": 1,
+        "wrong_length": 1,
+        "long_gone": 1,
+        "id_mismatch": 1,
+        "bad_version": 1,
+        "not_member": 1,
+        "bad_key": 1,
+    }, codes
+    examples = " | ".join(t for r in rejected for t in r["detail"]["examples"].values())
+    for needle in ("not msgpack", "expected a map", "long gone", "does not match its key"):
+        assert needle in examples, examples
+    assert {r["robot"] for r in rejected} == {1, None}  # robot 1's key, and a stranger's
     per_kind = collections.Counter(m.topic for m in iter_messages(tmp_path / "logs" / "bad.mcap"))
     assert per_kind["/world"] == 250
     assert not swarm.leftovers()

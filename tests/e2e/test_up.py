@@ -212,6 +212,8 @@ def test_ctrl_c_stops_cleanly_and_leaves_a_readable_log(swarm, tmp_path):
 
 
 def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
+    """Robot 3 runs on another 'host' (`swarm robot`), leaves mid-run, and a new process for
+    id 3 joins late and works; a robot with an id outside the run is refused at once."""
     from environment import bus
 
     port = bus.free_tcp_port()
@@ -219,13 +221,15 @@ def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
     up = swarm.start(
         "up",
         "--robots",
+        "4",
+        "--spawn",
         "3",
         "--quiet",
         "--json",
         "--tick-ms",
         "20",
         "--max-ticks",
-        "400",
+        "500",
         "--arrivals",
         "3",
         "--arrival-decay",
@@ -238,6 +242,7 @@ def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
         str(logs),
     )
     path = logs / "churn.mcap"
+    connect = ("--connect", f"tcp/127.0.0.1:{port}", "--run-id", "churn")
 
     def wait_for(predicate, what: str) -> None:
         deadline = time.monotonic() + 60
@@ -246,24 +251,31 @@ def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
             assert time.monotonic() < deadline and up.poll() is None, f"never saw {what}"
             time.sleep(0.2)
 
+    first = swarm.start("robot", *connect, "--ids", "3")
     wait_for(lambda w: len(w) > 20, "the run start")
-    late = swarm.start(
-        "robot", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", "churn", "--ids", "7"
-    )
-    wait_for(lambda w: w and w[-1]["alive"] == 4, "robot 7 join")
-    wait_for(lambda w: len(w) > 20 + sum(x["alive"] == 4 for x in w), "robot 7 work")
+    os.killpg(first.pid, signal.SIGINT)
+    assert swarm.wait(first, timeout=30).returncode == 0
+    wait_for(lambda w: w and w[-1]["alive"] == 3, "robot 3 leave")
+    stranger = swarm.run("robot", *connect, "--ids", "9", timeout=60)
+    assert stranger.returncode == 1 and "not in this run" in stranger.stderr, stranger.stderr
+    late = swarm.start("robot", *connect, "--ids", "3")
+    wait_for(lambda w: w and w[-1]["alive"] == 4, "robot 3 rejoin")
+    wait_for(lambda w: len(w) > 20 + sum(x["alive"] == 4 for x in w), "robot 3 work")
     os.killpg(late.pid, signal.SIGINT)
     assert swarm.wait(late, timeout=30).returncode == 0
     done = swarm.wait(up, timeout=90)
     assert done.returncode == 0, done.stderr[-2000:]
     log = read_log(path)
-    faults = [f for f in log["/fault"] if f["robot"] == 7]
-    assert [f["kind"] for f in faults if f["kind"] in ("join", "leave")] == ["join", "leave"]
-    joined, left = (f["tick"] for f in faults if f["kind"] in ("join", "leave"))
-    assert 20 <= joined < left < 400
+    faults = [f for f in log["/fault"] if f["robot"] == 3]
+    kinds = [f["kind"] for f in faults if f["kind"] in ("join", "leave")]
+    assert kinds == ["join", "leave", "join", "leave"], kinds
+    ticks = [f["tick"] for f in faults if f["kind"] in ("join", "leave")]
+    assert ticks[0] == -1 and 20 <= ticks[1] <= ticks[2] < ticks[3] < 500, ticks
     alive = [w["alive"] for w in log["/world"]]
-    assert alive[0] == 3 and max(alive) == 4 and alive[-1] == 3
-    assert len(log["/robot/7/choice"]) > 0
+    assert alive[0] == 4 and min(alive) == 3 and alive[-1] == 3
+    counted = [c for c in log["/robot/3/choice"] if c["in_time"] or c.get("late")]
+    assert any(c["counted_tick"] > ticks[2] for c in counted)  # the late one worked
+    assert not any(w["alive"] > 4 for w in log["/world"])  # robot 9 never got in
     check_world(log, (100, 200, 300, 400), 4)
     assert not swarm.leftovers()
 

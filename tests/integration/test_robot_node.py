@@ -78,7 +78,8 @@ def test_a_robot_joins_decides_with_the_core_and_stops(hub):
     proc = spawn(3)
     robot, hello = next_message(inbox, "hello")
     assert robot == 3 and hello.pid == proc.pid
-    session.put(wire.to_robot_key(RUN, 3, "welcome"), wire.Welcome(3, -1, CONFIG).encode())
+    welcome = wire.Welcome(3, -1, hello.nonce, CONFIG)
+    session.put(wire.to_robot_key(RUN, 3, "welcome"), welcome.encode())
     params = PolicyParams(**CONFIG["policy"])
     keys = core.RobotKeys.make(42, np.array([3]), 4)
     state = core.initial_state(params, keys)
@@ -92,12 +93,12 @@ def test_a_robot_joins_decides_with_the_core_and_stops(hub):
         expected = int(core.choose_task(params, state, np.array([row]), keys, tick)[0])
         _, choice = next_message(inbox, "choice")
         assert (choice.tick, choice.robot, choice.task) == (tick, 3, expected)
-        assert choice.state == state[0].tolist()
+        assert choice.state == state[0].tolist() and choice.nonce == hello.nonce
     # a malformed observation is ignored, and the robot goes on
     session.put(wire.to_robot_key(RUN, 3, "obs"), b"\x93garbage")
     session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(2, 3, loads[1], -1, -1, 0).encode())
     assert next_message(inbox, "choice")[1].tick == 2
-    session.put(wire.to_robot_key(RUN, 3, "control"), wire.Control("stop", "test").encode())
+    session.put(wire.to_robot_key(RUN, 3, "control"), wire.Control(3, "stop", "test").encode())
     assert proc.wait(10) == 0
     assert "ignored a bad obs message" in proc.stderr.read()
 
@@ -106,8 +107,10 @@ def test_a_robot_leaves_when_the_environment_is_gone(hub):
     session, inbox, spawn = hub
     token = session.liveliness().declare_token(wire.alive_key(RUN, "env"))
     proc = spawn(0)
-    next_message(inbox, "hello")
-    session.put(wire.to_robot_key(RUN, 0, "welcome"), wire.Welcome(0, -1, CONFIG).encode())
+    _, hello = next_message(inbox, "hello")
+    session.put(
+        wire.to_robot_key(RUN, 0, "welcome"), wire.Welcome(0, -1, hello.nonce, CONFIG).encode()
+    )
     time.sleep(0.5)
     token.undeclare()
     assert proc.wait(20) == 0
@@ -120,3 +123,47 @@ def test_a_robot_exits_cleanly_on_sigterm(hub):
     next_message(inbox, "hello")
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(10) == 0
+
+
+def test_a_robot_believes_only_what_is_addressed_to_it(hub):
+    """Forged or stray messages on its keys: another robot's kill and stop, a welcome for
+    another process, a welcome it cannot use, an observation from the far future."""
+    session, inbox, spawn = hub
+    proc = spawn(5)
+    _, hello = next_message(inbox, "hello")
+
+    def put(kind, msg):
+        session.put(
+            wire.to_robot_key(RUN, 5, kind), msg.encode() if hasattr(msg, "encode") else msg
+        )
+
+    put("welcome", wire.Welcome(5, -1, hello.nonce + 1, CONFIG))  # another process's welcome
+    put("welcome", wire.Welcome(5, -1, hello.nonce, {**CONFIG, "policy": {"n_tasks": "x"}}))
+    put("welcome", wire.Welcome(5, -1, hello.nonce, {**CONFIG, "seed": -3}))
+    put("welcome", wire.Welcome(5, -1, hello.nonce, {**CONFIG, "faults": {"loss": float("nan")}}))
+    assert next_message(inbox, "hello")[1].nonce == hello.nonce  # not welcomed: still asking
+    put("welcome", wire.Welcome(5, -1, hello.nonce, CONFIG))
+    put("kill", wire.Kill(4, 0))  # names robot 4, on robot 5's key
+    put("control", wire.Control(6, "stop", "forged"))
+    put("obs", wire.Obs(10**9, 5, [1.0] * 4, -1, -1, 0))  # beyond the next tick: forged
+    put("obs", wire.Obs(0, 5, [1.0, 2.0, 3.0, 4.0], -1, -1, 0))
+    _, choice = next_message(inbox, "choice")
+    assert choice.tick == 0 and proc.poll() is None  # alive, and answering the real tick 0
+    put("obs", wire.Obs(1, 5, [1.0, 2.0, 3.0, 4.0], 0, -1, 0))
+    assert next_message(inbox, "choice")[1].tick == 1
+    put("control", wire.Control(5, "stop", "the real one"))
+    assert proc.wait(10) == 0
+    assert "ignored a welcome it cannot use" in proc.stderr.read()
+
+
+def test_a_refused_robot_says_why_and_exits_non_zero(hub):
+    session, inbox, spawn = hub
+    proc = spawn(2)
+    _, hello = next_message(inbox, "hello")
+    refuse = wire.Refuse(2, hello.nonce + 1, "not for this process")
+    session.put(wire.to_robot_key(RUN, 2, "refuse"), refuse.encode())
+    refuse = wire.Refuse(2, hello.nonce, "robot id 2 is taken by pid 1 on lab-a")
+    session.put(wire.to_robot_key(RUN, 2, "refuse"), refuse.encode())
+    assert proc.wait(10) == 4
+    err = proc.stderr.read()
+    assert "robot id 2 is taken by pid 1 on lab-a" in err and "not for this process" not in err
