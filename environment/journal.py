@@ -16,11 +16,15 @@ from environment import protocol as wire
 from environment.digest import SUMMARY
 from environment.recorder import Recorder
 
+STATUS_EVERY_S = 0.125  # watchers draw from the status alone, not every /world
+
 
 class Journal:
     def __init__(self, session, run_id: str, recorder: Recorder, algorithm: str, n_tasks: int):
         self.recorder, self.algorithm, self.n_tasks = recorder, algorithm, n_tasks
         self.pub_fault = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "fault"))
+        self.pub_status = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "status"))
+        self._status_at = 0.0
         self._queued: list[tuple[str, dict, int]] = []
 
     def record(self, topic: str, body: dict) -> None:
@@ -61,6 +65,14 @@ class Journal:
             summary["signature"] = pki.sign(bytes.fromhex(digest["sha256"]), signer)
         self.recorder.write(SUMMARY, summary, log_time_ns=time.time_ns())
 
+    def status_due(self) -> bool:
+        return time.monotonic() - self._status_at >= STATUS_EVERY_S
+
+    def status(self, body: dict) -> None:
+        """Publish the run's status for watchers (about 8 a second; see status_due)."""
+        self._status_at = time.monotonic()
+        self.pub_status.put(json.dumps(body))
+
     def close(self) -> None:
         self.flush()
-        self.pub_fault.undeclare()
+        bus.close_all((self.pub_fault, self.pub_status))

@@ -31,8 +31,6 @@ from environment.streams import Purpose
 from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
 from environment.world import WorldParams
 
-STATUS_EVERY_S = 0.125  # watchers draw from the status alone, not every /world
-
 
 class EnvironmentNode:
     def __init__(
@@ -72,9 +70,7 @@ class EnvironmentNode:
             f"{wire.PREFIX}/{run_id}/alive/*", self._on_liveliness, history=True
         )
         self.pub_world = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "world"))
-        self.pub_status = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "status"))
         self.obs_pubs: dict[int, zenoh.Publisher] = {}
-        self._status_at = 0.0
 
     # --- helpers ------------------------------------------------------------------------------
 
@@ -89,10 +85,8 @@ class EnvironmentNode:
         )
 
     def status(self, phase: str, force: bool = False, **extra) -> None:
-        now = time.monotonic()
-        if not force and now - self._status_at < STATUS_EVERY_S:
+        if not (force or self.journal.status_due()):
             return
-        self._status_at = now
         body = {
             "phase": phase,
             "tick": self.tick,
@@ -103,7 +97,7 @@ class EnvironmentNode:
             **self.counters.totals(),
             **extra,
         }
-        self.pub_status.put(json.dumps(body))
+        self.journal.status(body)
 
     def _on_liveliness(self, sample) -> None:  # a Zenoh callback: queue it and wake the loop
         self.liveliness.append(sample)
@@ -395,7 +389,6 @@ class EnvironmentNode:
                 self.token,
                 self.pub_world,
                 self.journal,
-                self.pub_status,
                 *self.obs_pubs.values(),
             )
         )

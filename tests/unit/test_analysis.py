@@ -153,8 +153,9 @@ def test_a_torn_log_is_analysed_with_a_warning_and_recovers(tmp_path):
         warnings.simplefilter("error", TornLogWarning)
         again = analysis.run_measures(analysis.read_run(fixed))
     assert not again["torn"]
-    assert {k: v for k, v in again.items() if k not in ("file", "torn")} == {
-        k: v for k, v in m.items() if k not in ("file", "torn")
+    assert again["verified"] is m["verified"] is False  # incomplete, both: no summary
+    assert {k: v for k, v in again.items() if k not in ("file", "torn", "verification")} == {
+        k: v for k, v in m.items() if k not in ("file", "torn", "verification")
     }
 
 
