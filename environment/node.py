@@ -57,7 +57,7 @@ class EnvironmentNode:
         self.counters = Counters()
         self.door = Door(self.membership, self.counters, self.n_tasks)
         self.tick = -1
-        self.tally: Tally | None = None
+        self.tally = Tally(-1, True, self.n_tasks)  # before the first tick: nothing counts
         self.events: list = []  # choices accepted while the tick is open
         self.liveliness: collections.deque = collections.deque()
         self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
@@ -122,8 +122,7 @@ class EnvironmentNode:
     def _remove(self, robot: int) -> None:
         self.membership.remove(robot)
         self.feedback.pop(robot, None)
-        if self.tally is not None:
-            self.tally.forget(robot)
+        self.tally.forget(robot)
 
     def _hello(self, robot: int, msg: wire.Hello) -> None:
         info = {"pid": msg.pid, "host": msg.host, "version": msg.version}

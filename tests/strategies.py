@@ -1,0 +1,60 @@
+"""Hypothesis strategies for hostile bus input, shared by the wire's and the handlers' tests."""
+
+from __future__ import annotations
+
+import msgpack
+from hypothesis import strategies as st
+
+from environment import protocol as wire
+
+LIMITS = wire.Limits(n_tasks=4, n_robots=10)
+NONCE = 123456789
+VALID = [
+    wire.Hello(3, 4242, "lab-a", "0.1.0", NONCE),
+    wire.Choice(7, 3, 2, [1.0, 2.0, 3.0, 4.0], 0.0, 5.5, NONCE),
+    wire.Choice(7, 3, -1, [0.25] * 4, 0.0, 0.0, NONCE),
+    wire.Report(7, 3, "loss", {"message": "obs"}, NONCE),
+    wire.Report(7, 3, "loss", {"message": "choice", "task": 1, "state": [1.0] * 4}, NONCE),
+    wire.Welcome(3, -1, NONCE, {"seed": 1, "policy": {}}),
+    wire.Refuse(3, NONCE, "robot id 3 is taken"),
+    wire.Obs(8, 3, [0.0, 1.5, 2.0, 3.0], 7, 2, 1),
+    wire.Kill(3, 9),
+    wire.Control(3, "stop", "run finished"),
+]
+
+
+msgpack_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(2**63), max_value=2**64 - 1)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=20)
+    | st.binary(max_size=20),
+    lambda inner: (
+        st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=10), inner, max_size=6)
+    ),
+    max_leaves=20,
+)
+fields = st.sampled_from(
+    sorted({name for cls in wire.BY_KIND.values() for name in cls.SCHEMA} | {"v"})
+)
+
+
+@st.composite
+def near_valid_bodies(draw):
+    """(kind, map) of a valid message with some fields replaced or dropped: the hard cases."""
+    msg = draw(st.sampled_from(VALID))
+    body = {**msg.__dict__, "v": wire.VERSION}
+    if "robot" in body and draw(st.booleans()):  # a run's robot, so that some get past the door
+        body["robot"] = draw(st.integers(0, 3))
+    for name in draw(st.lists(fields, max_size=3)):
+        action = draw(st.sampled_from(("replace", "drop")))
+        if action == "drop":
+            body.pop(name, None)
+        else:
+            body[name] = draw(msgpack_values)
+    return msg.kind, body
+
+
+def near_valid_maps():
+    return near_valid_bodies().map(lambda kb: msgpack.packb(kb[1], use_bin_type=True))

@@ -1,0 +1,172 @@
+"""The wire's schemas: valid messages round-trip; anything else is a ProtocolError, never a crash."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from environment import protocol as wire
+from environment.digest import LogDigest
+from environment.membership import AGAIN, JOINED, Membership
+from environment.rejections import Rejections
+from tests.strategies import LIMITS, VALID, msgpack_values, near_valid_maps
+
+
+@pytest.mark.parametrize("msg", VALID, ids=lambda m: type(m).__name__)
+def test_valid_messages_round_trip(msg):
+    assert type(msg).decode(msg.encode(), LIMITS) == msg
+
+
+def _body(msg, **changes) -> bytes:
+    body = {**msg.__dict__, "v": wire.VERSION, **changes}
+    return msgpack.packb(body, use_bin_type=True)
+
+
+CHOICE = VALID[1]
+
+
+@pytest.mark.parametrize(
+    "payload,code",
+    [
+        (b"\xc1", "not_msgpack"),
+        (msgpack.packb([1, 2]), "not_map"),
+        (_body(CHOICE, v=1), "bad_version"),
+        (_body(CHOICE, extra=1), "unknown_key"),
+        (msgpack.packb({"v": wire.VERSION, "tick": 1}), "missing_field"),
+        (_body(CHOICE, task="zero"), "wrong_type"),
+        (_body(CHOICE, task=True), "wrong_type"),
+        (_body(CHOICE, task=4), "out_of_range"),  # tasks 0..3
+        (_body(CHOICE, robot=10), "out_of_range"),  # robots 0..9
+        (_body(CHOICE, tick=-1), "out_of_range"),
+        (_body(CHOICE, state=[1.0, 2.0, 3.0]), "wrong_length"),
+        (_body(CHOICE, state=[1.0, math.nan, 3.0, 4.0]), "out_of_range"),
+        (_body(CHOICE, state=[1.0, math.inf, 3.0, 4.0]), "out_of_range"),
+        (_body(CHOICE, state=["a", "b", "c", "d"]), "wrong_type"),
+        (_body(CHOICE, obs_delay_ms=-1.0), "out_of_range"),
+        (b"\x00" * (wire.MAX_PAYLOAD + 1), "too_large"),
+    ],
+)
+def test_a_bad_payload_is_refused_with_its_code(payload, code):
+    with pytest.raises(wire.ProtocolError) as raised:
+        wire.Choice.decode(payload, LIMITS)
+    assert raised.value.code == code
+
+
+@pytest.mark.parametrize(
+    "detail,code",
+    [
+        ({"message": "choice", "robot": 2}, "unknown_key"),  # once crashed the environment
+        ({"message": "choice", "kind": "x", "tick": 1}, "unknown_key"),
+        ({"message": "choice", "task": "x"}, "wrong_type"),
+        ({"message": "elsewhere"}, "out_of_range"),
+        ({"message": "obs", "state": [1.0] * 5}, "wrong_length"),
+        ("a string", "wrong_type"),
+    ],
+)
+def test_a_report_detail_has_known_keys_only(detail, code):
+    with pytest.raises(wire.ProtocolError) as raised:
+        wire.Report.decode(_body(VALID[3], detail=detail), LIMITS)
+    assert raised.value.code == code
+
+
+def test_huge_ids_and_texts_are_refused():
+    hello = VALID[0]
+    for robot in (10**10, 2**63 - 1, -1):
+        with pytest.raises(wire.ProtocolError, match="robot"):
+            wire.Hello.decode(_body(hello, robot=robot), LIMITS)
+    with pytest.raises(wire.ProtocolError) as raised:
+        wire.Hello.decode(_body(hello, host="x" * 5000), LIMITS)
+    assert raised.value.code == "too_long"
+    # any id below the hard cap is readable, so the environment can refuse it by name
+    assert wire.Hello.decode(_body(hello, robot=7), wire.Limits(n_robots=5)).robot == 7
+
+
+def test_keys_and_their_ids():
+    assert wire.parse_robot_key("swarm/r/robot/12/choice") == (12, "choice")
+    assert wire.parse_robot_key("swarm/r/alive/3") == (3, "alive")
+    for key in ("swarm/r/robot/x/choice", "swarm/r/robot/99999999/hello", "swarm/r/robot/١/hello"):
+        with pytest.raises(wire.ProtocolError):
+            wire.parse_robot_key(key)
+    with pytest.raises(wire.ProtocolError) as raised:
+        wire.decode_from_robot("swarm/r/robot/4/choice", CHOICE.encode(), LIMITS)
+    assert raised.value.code == "id_mismatch"  # choice of robot 3 on robot 4's key
+
+
+payloads = (
+    st.binary(max_size=200)
+    | msgpack_values.map(lambda v: msgpack.packb(v, use_bin_type=True))
+    | near_valid_maps()
+)
+
+
+@settings(max_examples=600, suppress_health_check=[HealthCheck.too_slow])
+@given(payload=payloads, cls=st.sampled_from(list(wire.BY_KIND.values())))
+def test_no_payload_makes_decode_raise_anything_but_a_protocol_error(payload, cls):
+    for limits in (None, LIMITS):
+        try:
+            msg = cls.decode(payload, limits)
+        except wire.ProtocolError as err:
+            assert err.code and str(err)
+            continue
+        assert isinstance(msg, cls)
+        assert type(msg).decode(msg.encode(), limits) == msg  # what passes is well formed
+
+
+# --- membership, rejections, the digest -------------------------------------------------------
+
+
+def test_membership_admits_token_holders_once_and_refuses_claimants():
+    m = Membership(capacity=3)
+    assert m.admit(1, 11, {"pid": 1, "host": "a"})[0] == "no_token"
+    m.token(1, alive=True)
+    m.token(7, alive=True)  # outside the run: ignored
+    assert m.admit(1, 11, {"pid": 1, "host": "a"}) == (JOINED, None)
+    assert m.admit(1, 11, {"pid": 1, "host": "a"}) == (AGAIN, None)
+    code, reason = m.admit(1, 12, {"pid": 2, "host": "b"})
+    assert code == "id_taken" and "pid 1 on a" in reason and m.members[1]["nonce"] == 11
+    assert m.admit(7, 1, {})[0] == "unknown_id" and m.admit(-1, 1, {})[0] == "unknown_id"
+    assert m.is_member(1, 11) and not m.is_member(1, 12) and not m.is_member(2, 11)
+    m.kill(1)
+    assert m.admit(1, 13, {"pid": 3, "host": "c"})[0] == "killed"
+    assert "nonce" not in m.record()[1]
+
+
+def test_rejections_are_bounded_whatever_strangers_send():
+    r = Rejections(window_s=1.0)
+    for i in range(10_000):
+        r.add(None, f"kind{i}", "wrong_type", "x" * 1000, tick=5, now_s=100.0 + i * 1e-5)
+        r.add(2, "choice", "not_member" if i % 2 else "long_gone", "why", tick=5, now_s=100.0)
+    assert r.due(100.5) == []
+    closed = r.due(101.2)
+    assert len(closed) == 2  # one window per sender and kind ("other" for invented kinds)
+    by = {sender: detail for _, sender, detail in closed}
+    assert by[None]["count"] == 10_000 and by[None]["message"] == "other"
+    assert len(by[None]["examples"]["wrong_type"]) <= 200
+    assert by[2]["codes"] == {"long_gone": 5000, "not_member": 5000}
+    assert r.drain(102.0) == []
+
+
+def test_the_digest_sees_every_byte_and_frame():
+    def digest(*messages, meta=None):
+        d = LogDigest()
+        for name, values in (meta or {}).items():
+            d.metadata(name, values)
+        for m in messages:
+            d.message(*m)
+        return d.hexdigest()
+
+    base = digest(("/a", 1, b"xy"), ("/b", 2, b"z"), meta={"run": {"seed": "1"}})
+    assert base == digest(("/a", 1, b"xy"), ("/b", 2, b"z"), meta={"run": {"seed": "1"}})
+    for changed in (
+        digest(("/a", 1, b"xy"), ("/b", 2, b"Z"), meta={"run": {"seed": "1"}}),
+        digest(("/a", 1, b"x"), ("/b", 2, b"yz"), meta={"run": {"seed": "1"}}),  # bytes moved
+        digest(("/a", 1, b"xy"), ("/b", 3, b"z"), meta={"run": {"seed": "1"}}),
+        digest(("/b", 2, b"z"), ("/a", 1, b"xy"), meta={"run": {"seed": "1"}}),  # reordered
+        digest(("/a", 1, b"xy"), meta={"run": {"seed": "1"}}),  # one lost
+        digest(("/a", 1, b"xy"), ("/b", 2, b"z"), meta={"run": {"seed": "2"}}),
+    ):
+        assert changed != base
