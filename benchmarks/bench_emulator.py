@@ -7,6 +7,7 @@ replies (`bench/<run>/robot/<id>/choice`) before the next tick. Whatever the rea
 emulator adds on top of this is the cost of its own work.
 
     python benchmarks/bench_emulator.py --robots 10,30,100 --ticks 300
+    python benchmarks/bench_emulator.py --robots 30 --measure emulator,emulator-pki  # --pki cost
 
 `measure_floor(robots, ticks) -> dict` and `measure_emulator(robots, ticks)`
 (the real `swarm up --lockstep`, plus its robots' memory) each hold one
@@ -93,8 +94,13 @@ def measure_floor(
         session.close()
 
 
-def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> dict:
+def measure_emulator(
+    robots: int, ticks: int, *, warmup: int = WARMUP_TICKS, secure: bool = False
+) -> dict:
     """Lockstep ticks/s of the real `swarm up`, and the resident memory of its robot processes.
+
+    ``secure``: a secure run (``--pki``: mutual TLS, access control, a signed log), with
+    certificates made by ``swarm pki init`` first (not timed).
 
     Runs ``swarm up --lockstep`` with loads large enough that nothing clears
     before ``warmup + ticks`` ticks; tick times come from the /world log times,
@@ -132,6 +138,11 @@ def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
         "--seed",
         "1",
     ]
+    if secure:
+        pki_dir = os.path.join(tmp, "pki")
+        init = [sys.executable, "-m", "orchestrator.cli", "pki", "init", pki_dir]
+        subprocess.run([*init, "--robots", str(robots)], check=True, capture_output=True)
+        cmd += ["--pki", pki_dir]
     launched_ns = time.time_ns()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
     memory: dict[int, tuple[float, float]] = {}
@@ -162,7 +173,7 @@ def measure_emulator(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
         shutil.rmtree(tmp, ignore_errors=True)
     tick_s = [(b - a) / 1e9 for a, b in zip(times[warmup:], times[warmup + 1 :], strict=False)]
     startup_s = (summary["first_tick_ns"] - launched_ns) / 1e9  # from the command to tick 0
-    row = _summary("emulator", robots, tick_s, startup_s, env_cpu_s)
+    row = _summary("emulator-pki" if secure else "emulator", robots, tick_s, startup_s, env_cpu_s)
     rss = sorted(m[0] for m in memory.values())
     pss = sorted(m[1] for m in memory.values())
     row["robot_rss_mb"] = rss[len(rss) // 2] if rss else float("nan")
@@ -230,7 +241,11 @@ def _cpu_s(pid: int) -> float:
         return 0.0
 
 
-MEASURES = {"floor": measure_floor, "emulator": measure_emulator}
+MEASURES = {
+    "floor": measure_floor,
+    "emulator": measure_emulator,
+    "emulator-pki": lambda robots, ticks, **kw: measure_emulator(robots, ticks, secure=True, **kw),
+}
 
 
 def _floor_tick(observations: list, choices: bus.FifoSubscriber, tick: int) -> None:
@@ -388,12 +403,18 @@ def _print_table(results: list[dict]) -> None:
             f"{row.get('robot_rss_mb', float('nan')):>14.1f}{row.get('robot_pss_mb', float('nan')):>14.1f}"
         )
     for row in results:
-        if row["measure"] != "emulator":
+        if not row["measure"].startswith("emulator"):
             continue
-        for floor in results:
-            if floor["measure"].startswith("floor") and floor["robots"] == row["robots"]:
-                ratio = row["ticks_per_s"] / floor["ticks_per_s"]
-                print(f"emulator / {floor['measure']} at {row['robots']} robots: {ratio:.2f}")
+        for base in results:
+            if base["robots"] != row["robots"]:
+                continue
+            if base["measure"].startswith("floor") or (
+                row["measure"] == "emulator-pki" and base["measure"] == "emulator"
+            ):
+                ratio = row["ticks_per_s"] / base["ticks_per_s"]
+                print(
+                    f"{row['measure']} / {base['measure']} at {row['robots']} robots: {ratio:.2f}"
+                )
 
 
 def main(argv: list[str] | None = None) -> int:
