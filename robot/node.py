@@ -13,6 +13,7 @@ killed (an injected crash), or the environment has been gone for a while.
 from __future__ import annotations
 
 import heapq
+import math
 import os
 import secrets
 import signal
@@ -31,7 +32,8 @@ from robot.faults import FaultParams, Injector
 
 HELLO_EVERY_S = 0.25
 JOIN_POLL_S = 0.005
-ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
+ENV_GONE_S = 5.0
+WARN_EVERY_S = 1.0  # leave when the environment's token has been gone this long
 
 
 class Stop(Exception):
@@ -51,6 +53,7 @@ class RobotNode:
         self.nonce = secrets.randbits(63)  # this process's incarnation, in every message it sends
         self.limits = wire.Limits()  # the task count is known once welcomed
         self.heard_tick = -1  # the newest tick the environment is known to have opened
+        self._warned_at, self._unsaid = -math.inf, 0
         self.inbox = bus.declare_fifo_subscriber(session, wire.to_robot_key(run_id, robot, "*"))
         key = lambda kind: wire.robot_key(run_id, robot, kind)  # noqa: E731
         self.pub_hello = bus.declare_reliable_publisher(session, key("hello"))
@@ -81,6 +84,16 @@ class RobotNode:
         if gone is not None and time.monotonic() - gone >= ENV_GONE_S * 0.99:
             print(f"robot {self.robot}: the environment is gone; leaving", file=sys.stderr)
             os.kill(os.getpid(), signal.SIGTERM)  # unwinds the main loop through Stop
+
+    def _warn(self, text: str) -> None:
+        """One line on stderr, at most one a second: a flood of bad messages is one count."""
+        now = time.monotonic()
+        if now - self._warned_at < WARN_EVERY_S:
+            self._unsaid += 1
+            return
+        more = f" (and {self._unsaid} more since)" if self._unsaid else ""
+        print(f"robot {self.robot}: {text}{more}", file=sys.stderr)
+        self._warned_at, self._unsaid = now, 0
 
     # --- lifecycle ------------------------------------------------------------------------
 
@@ -113,10 +126,7 @@ class RobotNode:
                 raise ValueError(f"{params.n_tasks} tasks, at most {wire.MAX_TASKS}")
             faults = FaultParams.from_dict(config.get("faults", {}))
         except (KeyError, TypeError, ValueError) as err:
-            print(
-                f"robot {self.robot}: ignored a welcome it cannot use: {err!s:.200}",
-                file=sys.stderr,
-            )
+            self._warn(f"ignored a welcome it cannot use: {err!s:.200}")
             return
         self.keys = core.RobotKeys.make(seed, np.array([self.robot]), params.n_tasks)
         self.state = core.initial_state(params, self.keys)
@@ -149,7 +159,7 @@ class RobotNode:
         try:
             msg = cls.decode(sample.payload.to_bytes(), self.limits)
         except wire.ProtocolError as err:
-            print(f"robot {self.robot}: ignored a bad {kind} message: {err}", file=sys.stderr)
+            self._warn(f"ignored a bad {kind} message: {err}")
             return
         if msg.robot != self.robot:
             return  # names another robot: not for this one, whatever key it came on

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import msgpack
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from environment import bus
@@ -81,6 +81,12 @@ samples = st.tuples(keys, payloads) | _on_its_key(f"swarm/{RUN}/robot")
 
 @settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck))
 @given(messages=st.lists(samples, min_size=1, max_size=8))
+@example(  # always: a member's hello and its choice, so the property also covers what gets in
+    messages=[
+        (f"swarm/{RUN}/robot/0/hello", wire.Hello(0, 1, "h", "0", NONCE).encode()),
+        (f"swarm/{RUN}/robot/0/choice", wire.Choice(0, 0, 1, [1.0] * 4, 0, 0, NONCE).encode()),
+    ]
+)
 def test_the_environment_handlers_never_raise(hub, messages):
     node, _ = hub
     for key, payload in messages:
@@ -120,6 +126,7 @@ robot_keys = st.builds(lambda r, k: f"swarm/{RUN}/to/{r}/{k}", robot_ids, robot_
 @given(
     messages=st.lists(st.tuples(robot_keys, payloads) | _on_its_key(f"swarm/{RUN}/to"), max_size=8)
 )
+@example(messages=[(f"swarm/{RUN}/to/1/obs", wire.Obs(8, 1, [1.0] * 4, -1, -1, 0).encode())])
 def test_the_robot_handlers_never_raise(robot, messages, kills):
     for key, payload in messages:
         before = len(kills)
