@@ -38,6 +38,7 @@ class Purpose(IntEnum):
     LOSS_CHOICE = 7
     DELAY = 8
     CRASH = 9
+    PARTITION = 10
 
 
 def _mix(x: np.ndarray) -> np.ndarray:
