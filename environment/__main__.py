@@ -3,7 +3,7 @@
 Reads the run description (model config and emulation settings) from a JSON
 file, opens the hub, runs to the end and prints one ``SUMMARY {json}`` line.
 Exit codes: 0 done, 2 bad input, 3 the bus could not be set up, 4 robots did
-not join in time, 130 interrupted.
+not join in time, 5 a robot cannot run the policy, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import sys
 
 from environment import bus
 from environment.emulation import Emulation
-from environment.errors import ConfigError
+from environment.errors import ConfigError, RobotRefused
 from environment.node import EnvironmentNode
 from environment.recorder import Recorder
 
@@ -92,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     except TimeoutError as err:
         print(f"environment: {err}", file=sys.stderr)
         return 4
+    except RobotRefused as err:
+        print(f"environment: {err}", file=sys.stderr)
+        return 5
     except KeyboardInterrupt:
         print("environment: interrupted; the log is closed and readable", file=sys.stderr)
         return 130

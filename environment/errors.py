@@ -14,3 +14,7 @@ class ConfigError(EnvironmentError_, ValueError):
 
 class BusError(EnvironmentError_):
     """A Zenoh session or entity could not be set up or used; the message says what to do."""
+
+
+class RobotRefused(EnvironmentError_):
+    """A robot cannot run the run's policy (it said so, and left); the message says which."""

@@ -11,7 +11,9 @@ import numpy as np
 from environment import world
 from environment.tally import Counted
 
-NONE = (-1, -1, 0)  # (tick, task, reward) of "no feedback yet": first tick, or just joined
+# (tick, credited, reward, performed) of "no feedback yet": first tick, or just joined
+NONE = (-1, -1, 0, -1)
+Feedback = tuple[int, int, int, int]
 
 
 class SentObservations:
@@ -21,21 +23,20 @@ class SentObservations:
     """
 
     def __init__(self) -> None:
-        self._by_tick: dict[int, dict[int, tuple[list[float], tuple[int, int, int]]]] = {}
+        self._by_tick: dict[int, dict[int, tuple[list[float], Feedback]]] = {}
 
     def open(self, tick: int) -> None:
         self._by_tick[tick] = {}
         self._by_tick.pop(tick - 2, None)
 
-    def put(self, tick: int, robot: int, row: list[float], feedback: tuple[int, int, int]) -> None:
+    def put(self, tick: int, robot: int, row: list[float], feedback: Feedback) -> None:
         self._by_tick[tick][robot] = (row, feedback)
 
-    def get(self, tick: int, robot: int) -> tuple[list[float], tuple[int, int, int]] | None:
+    def get(self, tick: int, robot: int) -> tuple[list[float], Feedback] | None:
         return self._by_tick.get(tick, {}).get(robot)
 
 
 def after_work(
-    algorithm: str,
     tick: int,
     ids: np.ndarray,
     choice: np.ndarray,
@@ -43,18 +44,20 @@ def after_work(
     sent: SentObservations,
     work: world.Work,
     n_tasks: int,
-) -> dict[int, tuple[int, int, int]]:
-    """Each member's (tick, task, reward) for tick ``tick``, whose work is ``work``.
+) -> dict[int, Feedback]:
+    """Each member's (tick, credited, reward, performed) for tick ``tick``, whose work is ``work``.
 
-    RTM (eqs. 2-3): the task the robot performed (-1: none). LA (eqs. 5-6, 10):
-    the task it was credited with and its reward, judged on the counts the robot
-    perceived when it decided (a late choice: the observation it answered).
+    The same three for every policy (the policy contract, docs/policies.md): the
+    task credited (its counted choice, -1 none), the reward of eq. 10 judged on the
+    counts the robot perceived when it decided (a late choice: the observation it
+    answered), and the task it performed (eqs. 2-3; -1 none).
     """
     members = ids.tolist()
-    if algorithm != "automata":
-        return {r: (tick, int(p), 0) for r, p in zip(members, work.performed, strict=True)}
     zeros = [0.0] * n_tasks
     rows = [sent.get(counted[r].decided_tick, r)[0] if r in counted else zeros for r in members]
     stimulus = np.asarray(rows, dtype=np.float64).reshape(len(members), n_tasks)
     reward = world.rewards(stimulus, choice, work.robots_on)
-    return {r: (tick, int(c), int(b)) for r, c, b in zip(members, choice, reward, strict=True)}
+    return {
+        r: (tick, int(c), int(b), int(p))
+        for r, c, b, p in zip(members, choice, reward, work.performed, strict=True)
+    }

@@ -17,8 +17,8 @@ from environment.recorder import Recorder
 
 
 class Journal:
-    def __init__(self, session, run_id: str, recorder: Recorder, algorithm: str, n_tasks: int):
-        self.recorder, self.algorithm, self.n_tasks = recorder, algorithm, n_tasks
+    def __init__(self, session, run_id: str, recorder: Recorder, state_name: str, n_tasks: int):
+        self.recorder, self.state_name, self.n_tasks = recorder, state_name, n_tasks
         self.pub_fault = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "fault"))
         self._queued: list[tuple[str, dict, int]] = []
 
@@ -32,12 +32,12 @@ class Journal:
         """A robot's decision for ``tick``: the observation it answered (``sent``, if still
         known), the state it decided with (if well formed) and its choice with ``flags``."""
         if sent is not None:
-            row, (fb_tick, fb_task, fb_reward) = sent
-            fb = {"reward": fb_reward} if self.algorithm == "automata" else {"performed": fb_task}
+            row, (fb_tick, credited, reward, performed) = sent
+            fb = {"performed": performed, "credited": credited, "reward": reward}
             obs = records.obs(tick, row, feedback_tick=fb_tick, **fb)
             self.record(records.robot_topic(robot, "obs"), obs)
         if isinstance(state, list) and len(state) == self.n_tasks:
-            body = records.state(tick, self.algorithm, state)
+            body = records.state(tick, self.state_name, state)
             self.record(records.robot_topic(robot, "state"), body)
         self.record(records.robot_topic(robot, "choice"), records.choice(tick, task, **flags))
 

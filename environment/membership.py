@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from environment.errors import RobotRefused
+
 
 class Membership:
     def __init__(self) -> None:
         self.members: dict[int, dict] = {}  # id -> hello info, while a member
         self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
         self.killed: set[int] = set()  # crashed by injection: never admitted again
+        self.refused: dict[int, str] = {}  # robots that cannot run the run's policy: id -> why
 
     def __contains__(self, robot: int) -> bool:
         return robot in self.members
@@ -39,3 +42,17 @@ class Membership:
     def kill(self, robot: int) -> None:
         self.killed.add(robot)
         self.remove(robot)
+
+    def refuse(self, robot: int, detail: dict) -> str:
+        """``robot`` said it cannot run the run's policy (it leaves); returns its reason."""
+        why = str(detail.get("error", "no reason given"))[:500]
+        self.refused[robot] = why
+        return why
+
+    def check_refusals(self) -> None:
+        """RobotRefused if a robot cannot run the policy: a run that waits for it cannot start."""
+        for robot, why in self.refused.items():
+            raise RobotRefused(
+                f"robot {robot} cannot run the run's policy ({why}); install the policy's "
+                "package where that robot runs, or choose another --algorithm"
+            )

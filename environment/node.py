@@ -37,7 +37,7 @@ class EnvironmentNode:
     def __init__(self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder):
         self.session, self.run_id, self.config, self.emu = session, run_id, config, emu
         self.world = WorldParams(**config["world"])
-        self.algorithm = config["algorithm"]
+        self.state_name = records.state_field(config)
         self.seed = int(config["seed"])
         self.expected = int(config["robots"])
         rows = config.get("work_rates")
@@ -49,7 +49,7 @@ class EnvironmentNode:
         )
         self._noise_keys = np.empty((0, self.n_tasks), dtype=np.uint64)
         self.membership = Membership()
-        self.feedback: dict[int, tuple[int, int, int]] = {}  # id -> (tick, task, reward)
+        self.feedback: dict[int, feedback.Feedback] = {}  # id -> (tick, credited, reward, perf.)
         self.sent = feedback.SentObservations()
         self.counters = Counters()
         self.tick = -1
@@ -59,7 +59,7 @@ class EnvironmentNode:
         self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
         self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
         self.alarm = Alarm(session, self.wake_key)
-        self.journal = Journal(session, run_id, recorder, self.algorithm, self.n_tasks)
+        self.journal = Journal(session, run_id, recorder, self.state_name, self.n_tasks)
         self.robots_on = [0] * self.n_tasks
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
         self.alive_sub = session.liveliness().declare_subscriber(
@@ -190,6 +190,9 @@ class EnvironmentNode:
                 self._fault("delay", robot, message=direction, decided_tick=msg.tick, delay_ms=ms)
 
     def _report(self, robot: int, key: str, msg: wire.Report) -> None:
+        if msg.fault == "policy":  # the robot cannot run the run's policy, and leaves
+            self._fault("policy", robot, error=self.membership.refuse(robot, msg.detail))
+            return
         what = msg.detail.get("message")
         if msg.fault != "loss" or what not in ("obs", "choice"):
             self._reject(robot, key, f"unknown report {msg.fault!r}/{what!r}")
@@ -219,6 +222,7 @@ class EnvironmentNode:
         deadline = time.monotonic() + self.emu.join_timeout_s
         self.tally = Tally(-1, True, self.n_tasks)
         while len(self.membership) < self.expected:
+            self.membership.check_refusals()
             if time.monotonic() > deadline:
                 raise TimeoutError(
                     f"only {len(self.membership)} of {self.expected} robots joined within "
@@ -287,7 +291,7 @@ class EnvironmentNode:
         rates = None if self.rate_rows is None else self.rate_rows[ids % len(self.rate_rows)]
         work = world.apply_work(self.loads, choice, rates)
         self.feedback = feedback.after_work(
-            self.algorithm, tick, ids, choice, counted, self.sent, work, self.n_tasks
+            tick, ids, choice, counted, self.sent, work, self.n_tasks
         )
         self.loads = work.loads
         for robot, msg, status in self.events:

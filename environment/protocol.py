@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import msgpack
 
-VERSION = 1
+VERSION = 2  # 2: the policy contract (Obs.feedback_performed; the welcome's policy)
 PREFIX = "swarm"
 
 
@@ -145,8 +145,9 @@ class Obs(Message):
     """What a robot perceives at ``tick``, and the feedback for its last counted choice.
 
     ``feedback_tick`` is -1 when there is none (first tick, or just joined). Else
-    ``feedback_task`` is the task performed (RTM; -1 none) or credited (LA), and
-    ``feedback_reward`` the LA reward beta (0/1).
+    the feedback of the policy contract: ``feedback_task`` the task credited (-1
+    none), ``feedback_reward`` the reward of eq. 10 (0/1), ``feedback_performed``
+    the task performed (-1 none).
     """
 
     kind: ClassVar[str] = "obs"
@@ -156,6 +157,7 @@ class Obs(Message):
     feedback_tick: int
     feedback_task: int
     feedback_reward: int
+    feedback_performed: int
 
 
 @dataclass(frozen=True)

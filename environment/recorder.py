@@ -61,17 +61,19 @@ SCHEMAS: dict[str, dict] = {
     ),
     "swarm.State": _object(
         "swarm.State",
-        "A robot's policy state: thresholds (response threshold) or probabilities (learning "
-        "automaton).",
-        {"tick": _INT, "thresholds": _NUMS, "probabilities": _NUMS},
+        "A robot's policy state, one value per task, under the policy's name for it: thresholds "
+        "(response threshold), probabilities (learning automata), commitment (ant), or another "
+        "(docs/policies.md).",
+        {"tick": _INT, "thresholds": _NUMS, "probabilities": _NUMS, "commitment": _NUMS},
         "tick",
-        anyOf=[{"required": ["thresholds"]}, {"required": ["probabilities"]}],
     ),
     "swarm.Obs": _object(
         "swarm.Obs",
-        "What a robot observed: noisy loads, and feedback on an earlier choice as reward "
-        "(1, 0, or null for none) or performed (a task, -1 none); optional feedback_tick.",
-        {"tick": _INT, "loads": _NUMS, "reward": _INT, "performed": _INT, "feedback_tick": _INT},
+        "What a robot observed: noisy loads, and the feedback on an earlier choice: performed "
+        "(a task, -1 none), credited (a task, -1 none) and reward (1, 0); optional "
+        "feedback_tick. Logs written before the policy contract have only reward or performed.",
+        {"tick": _INT, "loads": _NUMS, "reward": _INT, "performed": _INT, "credited": _INT}
+        | {"feedback_tick": _INT},
         "tick loads",
         anyOf=[{"required": ["reward"]}, {"required": ["performed"]}],
     ),

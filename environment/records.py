@@ -38,17 +38,26 @@ def choice(tick, task, in_time=True, **extra) -> dict:
     return {"tick": int(tick), "task": int(task), "in_time": bool(in_time), **extra}
 
 
-def state(tick, algorithm: str, values) -> dict:
-    name = "probabilities" if algorithm == "automata" else "thresholds"
+def state_field(config: dict) -> str:
+    """The name a run's policy gives its state (the configuration says; ``state`` if not)."""
+    policy = config.get("policy")
+    name = policy.get("state_name") if isinstance(policy, dict) else None
+    return name if isinstance(name, str) and name.isidentifier() else "state"
+
+
+def state(tick, name: str, values) -> dict:
+    """A robot's policy state under the policy's own name for it (``thresholds``,
+    ``probabilities``, ...; docs/policies.md)."""
     return {"tick": int(tick), name: _floats(values)}
 
 
-def obs(tick, loads, *, reward=None, performed=None, **extra) -> dict:
+def obs(tick, loads, *, reward=None, performed=None, credited=None, **extra) -> dict:
+    """What a robot perceived, and the feedback it got with it (all three of the contract;
+    logs from before it have only ``reward`` (LA) or ``performed`` (RTM))."""
     body = {"tick": int(tick), "loads": _floats(loads)}
-    if reward is not None:
-        body["reward"] = int(reward)
-    if performed is not None:
-        body["performed"] = int(performed)
+    for key, value in (("performed", performed), ("credited", credited), ("reward", reward)):
+        if value is not None:
+            body[key] = int(value)
     return {**body, **extra}
 
 

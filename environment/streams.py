@@ -38,6 +38,7 @@ class Purpose(IntEnum):
     LOSS_CHOICE = 7
     DELAY = 8
     CRASH = 9
+    POLICY = 10  # a policy's own draws (robot.policy.RobotKeys.policy_uniform)
 
 
 def _mix(x: np.ndarray) -> np.ndarray:
@@ -109,6 +110,14 @@ class DeferredKey:
 
     def __getitem__(self, index) -> np.ndarray:
         return fold_task(self.partial[index][..., None], np.arange(self.n_tasks))
+
+    def take(self, index) -> DeferredKey:
+        """The same deferred key for some rows only: ``key.take(m)[n]`` is ``key[m][n]``."""
+        return DeferredKey(self.partial[index], self.n_tasks)
+
+    def task(self, task: int) -> np.ndarray:
+        """The (..., N) key of one task (or slot) ``task``: ``np.asarray(key)[..., task]``."""
+        return fold_task(self.partial, task)
 
     def __array__(self, dtype=None, copy=None) -> np.ndarray:
         return fold_task(self.partial[..., None], np.arange(self.n_tasks))

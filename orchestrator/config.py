@@ -9,10 +9,14 @@ import numpy as np
 
 from environment.errors import ConfigError
 from environment.world import WorldParams
-from robot.policy import PolicyParams
+from robot.registry import PolicySpec, legacy_policy
 
-ALGORITHMS = ("threshold", "automata", "fixed", "oracle")
+ORACLE = "oracle"  # the central allocator: an algorithm of the simulator, not a robot policy
 MAX_ROBOTS = 1_000_000
+
+
+def default_policy() -> PolicySpec:
+    return PolicySpec.make("threshold")
 
 
 @dataclass(frozen=True)
@@ -20,17 +24,18 @@ class RunConfig:
     """Everything that determines a run's trajectory, given its seed."""
 
     world: WorldParams = field(default_factory=WorldParams)
-    policy: PolicyParams = field(default_factory=PolicyParams)
-    algorithm: str = "threshold"  # policy.algorithm, or "oracle"
+    policy: PolicySpec = field(default_factory=default_policy)
+    algorithm: str = "threshold"  # policy.name, or "oracle"
     robots: int = 30
     runs: int = 1
     seed: int = 0
     work_rates: tuple[tuple[int, ...], ...] | None = None  # rows cycled over robots
 
     def __post_init__(self) -> None:
-        if self.algorithm not in ALGORITHMS:
+        if self.algorithm not in (self.policy.name, ORACLE):
             raise ConfigError(
-                f"'algorithm' must be one of {', '.join(ALGORITHMS)}: {self.algorithm!r}"
+                f"'algorithm' must be the policy's name ({self.policy.name!r}) or "
+                f"{ORACLE!r}: {self.algorithm!r}"
             )
         if not 1 <= self.robots <= MAX_ROBOTS:
             raise ConfigError(f"'robots' must be in [1, {MAX_ROBOTS}]: {self.robots}")
@@ -38,10 +43,6 @@ class RunConfig:
             raise ConfigError(f"'runs' must be >= 1: {self.runs}")
         if not 0 <= self.seed < 2**63:
             raise ConfigError(f"'seed' must be in [0, 2**63): {self.seed}")
-        if self.policy.n_tasks != self.world.n_tasks:
-            raise ConfigError(
-                f"the policy has {self.policy.n_tasks} tasks but 'loads' has {self.world.n_tasks}"
-            )
         if self.work_rates is not None:
             rows = tuple(tuple(int(x) for x in row) for row in self.work_rates)
             if not rows or any(len(r) != self.world.n_tasks for r in rows):
@@ -62,12 +63,32 @@ class RunConfig:
     def with_(self, **changes) -> RunConfig:
         return dataclasses.replace(self, **changes)
 
+    @classmethod
+    def of(cls, algorithm: str = "threshold", params: dict | None = None, **fields) -> RunConfig:
+        """A configuration for a policy by name (or the oracle) with some parameters."""
+        if algorithm == ORACLE:
+            return cls(policy=default_policy(), algorithm=ORACLE, **fields)
+        spec = PolicySpec.make(algorithm, params)
+        return cls(policy=spec, algorithm=spec.name, **fields)
+
+    @property
+    def oracle(self) -> bool:
+        return self.algorithm == ORACLE
+
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out["world"] = dataclasses.asdict(self.world)
+        out["policy"] = self.policy.to_dict()
+        return out
 
     @classmethod
-    def from_dict(cls, data: dict) -> RunConfig:
+    def from_dict(cls, data: dict, strict: bool = True) -> RunConfig:
+        """The inverse of :meth:`to_dict`; reads the logs of every version. With
+        ``strict=False`` a policy that cannot be loaded here is kept by name (to analyse
+        a log without its plug-in)."""
         data = dict(data)
         world = WorldParams(**data.pop("world"))
-        policy = PolicyParams(**data.pop("policy"))
-        return cls(world=world, policy=policy, **data)
+        policy = data.pop("policy")
+        if isinstance(policy, dict) and "name" not in policy:  # before the policy contract
+            policy = legacy_policy(policy)
+        return cls(world=world, policy=PolicySpec.from_dict(policy, strict), **data)

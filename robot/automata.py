@@ -1,10 +1,87 @@
-"""Learning automata with the linear reward-inaction scheme L_R-I, eqs. 5-9. Pure numpy."""
+"""Learning automata: L_R-I (eqs. 5-9, the paper's), L_R-P and L_R-epsilon-P. Pure numpy.
+
+Each robot holds a probability per task (rows on the simplex) and selects by
+them with the max or the random rule; the environment's reward (eq. 10) on the
+credited task moves them. The three schemes differ on a penalty: L_R-I does
+nothing (inaction), L_R-P moves away from the task as far as a reward moves
+toward it, L_R-epsilon-P by a small fraction epsilon of that.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
-SMALL_CELLS = 64  # below this, the compact path (see robot.policy)
+from robot.errors import PolicyConfigError
+from robot.policy import Feedback, Policy, RobotKeys, check_selection
+from robot.selection import select
+
+SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
+SOURCE_LRI = "de Lope, Maravall, Quinonez, Robotics and Autonomous Systems, 2013, eqs. 5-10"
+SOURCE_LRP = (
+    "K. S. Narendra, M. A. L. Thathachar, Learning Automata: An Introduction, Prentice Hall, "
+    "1989 (the linear reward-penalty schemes L_R-P and L_R-epsilon-P)"
+)
+
+
+@dataclass(frozen=True)
+class AutomataParams:
+    selection: str = field(default="max", metadata={"help": "selection rule: max or random"})
+    learning_rate: float = field(
+        default=0.2, metadata={"help": "reward step lambda of eqs. 5-6, in (0, 1)"}
+    )
+
+    def __post_init__(self) -> None:
+        check_selection(self.selection)
+        if not (0 < self.learning_rate < 1):
+            raise PolicyConfigError(f"'learning_rate' must be in (0, 1): {self.learning_rate}")
+
+    def penalty_rate(self) -> float:
+        return 0.0  # inaction
+
+
+@dataclass(frozen=True)
+class RewardPenaltyParams(AutomataParams):
+    def penalty_rate(self) -> float:
+        return self.learning_rate  # L_R-P: the penalty step equals the reward step
+
+
+@dataclass(frozen=True)
+class EpsilonPenaltyParams(AutomataParams):
+    epsilon: float = field(
+        default=0.1, metadata={"help": "penalty step as a fraction of the reward step, in (0, 1)"}
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (0 < self.epsilon < 1):
+            raise PolicyConfigError(f"'epsilon' must be in (0, 1): {self.epsilon}")
+
+    def penalty_rate(self) -> float:
+        return self.epsilon * self.learning_rate
+
+
+def initial_state(params: AutomataParams, keys: RobotKeys) -> np.ndarray:
+    """The indifference position p = 1/K (eq. 8); no draw."""
+    return initial_probabilities(keys.shape, keys.n_tasks)
+
+
+def choose_task(params: AutomataParams, state, stimulus, keys: RobotKeys, tick: int):
+    """By the probabilities alone: the max rule takes the highest, the random rule samples them."""
+    return select(params.selection, state, keys, tick, may_idle=False)
+
+
+def learn_inaction(params: AutomataParams, state, feedback: Feedback) -> np.ndarray:
+    """L_R-I (eqs. 5-6): move toward the credited task on a reward, nothing on a penalty."""
+    return update_probabilities(state, feedback.credited, feedback.reward, params.learning_rate)
+
+
+def learn_penalty(params: AutomataParams, state, feedback: Feedback) -> np.ndarray:
+    """L_R-P / L_R-epsilon-P: a reward as L_R-I, a penalty moves away from the credited task."""
+    return update_reward_penalty(
+        state, feedback.credited, feedback.reward, params.learning_rate, params.penalty_rate()
+    )
 
 
 def initial_probabilities(shape: tuple[int, ...], n_tasks: int) -> np.ndarray:
@@ -41,3 +118,68 @@ def update_probabilities(
         column = np.multiply(probabilities[..., j], keep, out=out[..., j])
         column += np.multiply(small == j, rate)  # rate or +0.0: as np.where(mask, rate, 0)
     return out
+
+
+def update_reward_penalty(
+    probabilities: np.ndarray,
+    task: np.ndarray,
+    reward: np.ndarray,
+    reward_rate: float,
+    penalty_rate: float,
+) -> np.ndarray:
+    """The linear reward-penalty scheme, for the chosen task i and every other k:
+
+    reward:  p_i += a (1 - p_i),          p_k -= a p_k
+    penalty: p_i -= b p_i,                p_k += b / (K - 1) - b p_k
+
+    computed as ``p (1 - rate) + add`` per cell, which keeps rows on the simplex
+    ((1 - rate) + rate = 1). ``task`` -1 (idle) changes nothing, nor does a
+    penalty when K = 1 (there is nowhere else to go).
+    """
+    n_tasks = probabilities.shape[-1]
+    task = np.asarray(task)
+    reward = np.asarray(reward, dtype=np.float64)
+    acted = task >= 0
+    b = penalty_rate if n_tasks > 1 else 0.0
+    rate = (reward_rate * reward + b * (1.0 - reward)) * acted  # (..., N)
+    spread = (b / max(1, n_tasks - 1)) * (1.0 - reward) * acted  # to each other task
+    chosen = task[..., None] == np.arange(n_tasks)
+    add = np.where(chosen, (reward_rate * reward * acted)[..., None], spread[..., None])
+    kept = probabilities * (1.0 - rate)[..., None]
+    kept += add
+    return kept
+
+
+AUTOMATA = Policy(
+    name="automata",
+    params=AutomataParams,
+    initial_state=initial_state,
+    choose_task=choose_task,
+    learn=learn_inaction,
+    summary="learning automaton L_R-I, the paper's (a penalty changes nothing)",
+    state_name="probabilities",
+    prefers="max",
+    source=SOURCE_LRI,
+)
+LRP = Policy(
+    name="lrp",
+    params=RewardPenaltyParams,
+    initial_state=initial_state,
+    choose_task=choose_task,
+    learn=learn_penalty,
+    summary="learning automaton L_R-P: a penalty moves away as far as a reward moves toward",
+    state_name="probabilities",
+    prefers="max",
+    source=SOURCE_LRP,
+)
+LREP = Policy(
+    name="lrep",
+    params=EpsilonPenaltyParams,
+    initial_state=initial_state,
+    choose_task=choose_task,
+    learn=learn_penalty,
+    summary="learning automaton L_R-epsilon-P: a penalty moves away by epsilon of a reward",
+    state_name="probabilities",
+    prefers="max",
+    source=SOURCE_LRP,
+)

@@ -1,4 +1,4 @@
-"""The one error base of the robot package."""
+"""The one error base of the robot package; messages say what to do next."""
 
 
 class RobotError(Exception):
@@ -7,3 +7,7 @@ class RobotError(Exception):
 
 class PolicyConfigError(RobotError, ValueError):
     """A policy parameter outside its range. The message names it, its range and the value."""
+
+
+class PolicyLoadError(RobotError, LookupError):
+    """A policy that cannot be found or does not keep the contract; the message says why."""

@@ -25,12 +25,15 @@ import zenoh
 
 from environment import bus
 from environment import protocol as wire
-from robot import policy as core
+from robot.errors import PolicyConfigError, PolicyLoadError
 from robot.faults import FaultParams, Injector
+from robot.policy import Feedback, RobotKeys
+from robot.registry import PolicySpec
 
 HELLO_EVERY_S = 0.25
 JOIN_POLL_S = 0.005
 ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
+REFUSED = 5  # exit code: this robot cannot run the run's policy
 
 
 class Stop(Exception):
@@ -53,7 +56,9 @@ class RobotNode:
         self.env_watch = session.liveliness().declare_subscriber(
             wire.alive_key(run_id, "env"), self._on_env_token, history=True
         )
-        self.params: core.PolicyParams | None = None
+        self.spec: PolicySpec | None = None
+        self.params = None  # the policy's parameters, once welcomed
+        self.refused: str | None = None  # why this robot cannot run the run's policy
         self.pending: list[tuple[float, int, str, object]] = []  # (due, seq, kind, item)
         self._seq = 0
         self.last_tick = -1
@@ -81,7 +86,7 @@ class RobotNode:
         # Polls rather than a timed drain: a timed wait would leave a helper thread handing
         # over every later message (one thread switch more per tick; see environment.bus).
         next_hello = 0.0
-        while self.params is None and not self.stopped:
+        while self.spec is None and not self.stopped:
             if time.monotonic() >= next_hello:
                 self.pub_hello.put(hello)
                 next_hello = time.monotonic() + HELLO_EVERY_S
@@ -90,16 +95,30 @@ class RobotNode:
             time.sleep(JOIN_POLL_S)
 
     def _welcome(self, msg: wire.Welcome) -> None:
+        """Load the run's policy by the name and parameters the welcome carries, or leave."""
         config = msg.config
-        self.params = core.PolicyParams(**config["policy"])
-        self.algorithm = config["algorithm"]
-        self.keys = core.RobotKeys.make(
-            int(config["seed"]), np.array([self.robot]), self.params.n_tasks
-        )
-        self.state = core.initial_state(self.params, self.keys)
-        self.faults = Injector(
-            FaultParams.from_dict(config.get("faults", {})), int(config["seed"]), self.robot
-        )
+        try:
+            spec = PolicySpec.from_dict(config.get("policy"))
+            seed, n_tasks = config.get("seed"), len(config.get("world", {}).get("loads", ()))
+            if not (isinstance(seed, int) and 0 <= seed < 2**63 and n_tasks > 0):
+                raise PolicyConfigError(f"a welcome without a seed or loads: {config!r:.100}")
+            faults = Injector(FaultParams.from_dict(config.get("faults", {})), seed, self.robot)
+            self.keys = RobotKeys.make(seed, np.array([self.robot]), n_tasks)
+            self.state = spec.policy.initial_state(spec.params, self.keys)
+        except Exception as err:  # the policy's own code runs here: whatever it raises, leave
+            self._refuse(config.get("policy"), err)
+            return
+        self.spec, self.params, self.faults = spec, spec.params, faults
+
+    def _refuse(self, policy, err: Exception) -> None:
+        """Say why (on stderr, and to the environment), then leave cleanly."""
+        name = policy.get("name") if isinstance(policy, dict) else None
+        known = isinstance(err, PolicyLoadError | PolicyConfigError)
+        why = str(err) if known else f"{type(err).__name__}: {err}"
+        print(f"robot {self.robot}: cannot run policy {name!r}: {why}; leaving", file=sys.stderr)
+        self.refused = why
+        self.pub_report.put(wire.Report(-1, self.robot, "policy", {"error": why}).encode())
+        self.stopped = True
 
     def run(self) -> None:
         self.join()
@@ -127,9 +146,9 @@ class RobotNode:
             print(f"robot {self.robot}: ignored a bad {kind} message: {err}", file=sys.stderr)
             return
         if isinstance(msg, wire.Welcome):
-            if self.params is None:
+            if self.spec is None and self.refused is None:
                 self._welcome(msg)
-        elif isinstance(msg, wire.Obs) and self.params is not None:
+        elif isinstance(msg, wire.Obs) and self.spec is not None:
             self._receive_obs(msg)
         elif isinstance(msg, wire.Kill):
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
@@ -151,16 +170,23 @@ class RobotNode:
         if obs.tick <= self.last_tick:
             return  # older than what this robot already answered (reordered by delays)
         self.last_tick = obs.tick
-        if obs.feedback_tick > self.last_feedback_tick:
+        policy, n_tasks = self.spec.policy, self.state.shape[-1]
+        if obs.feedback_tick > self.last_feedback_tick and self._feedback_ok(obs, n_tasks):
             self.last_feedback_tick = obs.feedback_tick
-            self.state = core.learn(
-                self.params,
-                self.state,
+            fb = Feedback(
+                np.array([obs.feedback_performed]),
                 np.array([obs.feedback_task]),
-                np.array([obs.feedback_reward]),
+                np.array([obs.feedback_reward], dtype=np.int8),
             )
+            self.state = policy.learn(self.params, self.state, fb)
+        if len(obs.loads) != n_tasks:
+            print(
+                f"robot {self.robot}: ignored an observation of {len(obs.loads)} tasks",
+                file=sys.stderr,
+            )
+            return
         stimulus = np.asarray(obs.loads, dtype=np.float64)[None, :]
-        task = int(core.choose_task(self.params, self.state, stimulus, self.keys, obs.tick)[0])
+        task = int(policy.choose_task(self.params, self.state, stimulus, self.keys, obs.tick)[0])
         state = self.state[0].tolist()
         if self.faults.lose_choice(obs.tick):
             self._report(
@@ -174,6 +200,16 @@ class RobotNode:
             self._hold(delay, "choice", choice)
         else:
             self.pub_choice.put(choice.encode())
+
+    def _feedback_ok(self, obs: wire.Obs, n_tasks: int) -> bool:
+        ok = -1 <= obs.feedback_task < n_tasks and obs.feedback_reward in (0, 1)
+        ok = ok and obs.feedback_performed in (-1, obs.feedback_task)
+        if not ok:
+            print(
+                f"robot {self.robot}: ignored feedback out of range in obs {obs.tick}",
+                file=sys.stderr,
+            )
+        return ok
 
     def _report(self, tick: int, detail: dict) -> None:
         self.pub_report.put(wire.Report(tick, self.robot, "loss", detail).encode())
@@ -229,7 +265,7 @@ def run_robot(connect: str, run_id: str, robot: int, lease_ms: int | None = None
         )
         node = RobotNode(session, run_id, robot)
         node.run()
-        return 0
+        return REFUSED if node.refused else 0
     except Stop:
         return 0
     except bus.BusError as err:

@@ -1,80 +1,85 @@
-"""The policy contract: parameters, per-robot random streams, and the three policies.
+"""The policy contract, version 1 (docs/policies.md): what a policy is and what it is given.
 
-A policy is three pure functions on arrays with a leading robot axis
-(``state: (..., N, K)``), so one call serves one robot in its own process or a
-batch of ten thousand:
+A policy is a named :class:`Policy`: a parameter dataclass (frozen, typed
+fields that all have defaults, validated in ``__post_init__``) and three pure
+functions on arrays with a leading robot axis, so one call serves one robot in
+its own process (N = 1) or a batch of ten thousand (``(..., N)``, with any
+leading run axes):
 
-    state  = initial_state(params, keys)
-    choice = choose_task(params, state, stimulus, keys, tick)     # (..., N), -1 idle
-    state  = learn(params, state, feedback)
+    state  = initial_state(params, keys)                          # (..., N, K) float64
+    choice = choose_task(params, state, stimulus, keys, tick)     # (..., N) int, -1 idle
+    state  = learn(params, state, feedback)                       # (..., N, K) float64
 
-``feedback`` is what the environment computes after the work (docs/model.md step 5):
-for ``threshold`` the task each robot performed (-1 none), for ``automata`` the
-task it was credited with and the reward (0/1). ``fixed`` never learns.
+``stimulus`` (..., N, K) is each robot's own noisy counts of the pending load
+(eq. 11); ``feedback`` is the :class:`Feedback` the environment computed after
+the work (docs/model.md step 5), the same for every policy. A policy draws
+randomness only from ``keys`` (:class:`RobotKeys`, counter-based streams of
+:mod:`environment.streams`), never from a global generator, and modifies none
+of its arguments.
 
-Imports: numpy, :mod:`environment.streams`, the two policy modules.
+Imports: numpy and :mod:`environment.streams` only.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from environment import streams
 from environment.streams import Purpose
-from robot import automata, threshold
-from robot.errors import PolicyConfigError
+from robot.errors import PolicyConfigError, PolicyLoadError
 
-ALGORITHMS = ("threshold", "automata", "fixed")
-SELECTIONS = ("max", "random")
+CONTRACT_VERSION = 1
+PREFERS = ("max", "min", "none")
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.-]{0,63}$")
+_FIELD = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")
 
 
 @dataclass(frozen=True)
-class PolicyParams:
-    algorithm: str = "threshold"
-    selection: str = "max"
-    n_tasks: int = 4
-    theta_min: float = 1.0
-    theta_max: float = 100.0
-    steepness: float = 2.0
-    sigma: float = 1.0
-    learning_rate: float = 0.2
+class Feedback:
+    """What each robot learns from a closed tick, (..., N) each; every policy gets all three.
 
-    def __post_init__(self) -> None:
-        if self.algorithm not in ALGORITHMS:
-            raise PolicyConfigError(
-                f"'algorithm' must be one of {', '.join(ALGORITHMS)}: {self.algorithm!r}"
-            )
-        if self.selection not in SELECTIONS:
-            raise PolicyConfigError(
-                f"'selection' must be one of {', '.join(SELECTIONS)}: {self.selection!r}"
-            )
-        if self.n_tasks < 1:
-            raise PolicyConfigError(f"'n_tasks' must be >= 1: {self.n_tasks}")
-        if not (0 < self.theta_min <= self.theta_max < math.inf):
-            raise PolicyConfigError(
-                "'theta_min' and 'theta_max' need 0 < theta_min <= theta_max: "
-                f"{self.theta_min}, {self.theta_max}"
-            )
-        if not (1 < self.steepness <= 16):
-            raise PolicyConfigError(
-                f"'steepness' (n of eq. 1) must be in (1, 16]: {self.steepness}"
-            )
-        if not (0 <= self.sigma < math.inf):
-            raise PolicyConfigError(f"'sigma' must be >= 0: {self.sigma}")
-        if not (0 < self.learning_rate < 1):
-            raise PolicyConfigError(f"'learning_rate' must be in (0, 1): {self.learning_rate}")
+    - ``performed``: the task the robot performed: it chose it, the task had
+      load before the work and the robot can work it (eqs. 2-3); -1 none.
+    - ``credited``: the task its counted choice was for (-1: idle, or no choice
+      counted, as for a silent robot in the emulator).
+    - ``reward``: 1 iff the robot's own perceived count of the credited task is
+      positive and the robots on it did not exceed that count (eq. 10), else 0.
+
+    ``performed`` is ``credited`` or -1; ``reward`` is 0 where ``credited`` is -1.
+    """
+
+    performed: np.ndarray
+    credited: np.ndarray
+    reward: np.ndarray
+
+    @classmethod
+    def of(cls, performed, credited, reward) -> Feedback:
+        return cls(
+            np.asarray(performed, dtype=np.int64),
+            np.asarray(credited, dtype=np.int64),
+            np.asarray(reward, dtype=np.int8),
+        )
 
 
 @dataclass(frozen=True)
 class RobotKeys:
-    """The fixed part of every robot's random streams (see :mod:`environment.streams`)."""
+    """The fixed part of every robot's random streams: draw with the methods below.
 
-    init: np.ndarray | None  # (..., N, K); None once the initial state is drawn
-    select: np.ndarray  # (..., N)
+    A draw is a pure function of (seed, run, purpose, robot, task, tick), so a
+    robot process and a batch draw the same bits (docs/model.md, "Randomness").
+    ``init`` is None once the initial state is drawn (the simulator lets it go).
+    """
+
+    init: streams.DeferredKey | None  # (..., N, K) THRESHOLD_INIT: the initial state's draws
+    select: np.ndarray  # (..., N) SELECT: one uniform per robot and tick
     tie_break: np.ndarray | streams.DeferredKey  # (..., N, K), read only where rows tie
+    policy: streams.DeferredKey  # (..., N, K) POLICY: the policy's own draws
 
     @classmethod
     def make(cls, seed: int, robots, n_tasks: int, run=0) -> RobotKeys:
@@ -84,148 +89,117 @@ class RobotKeys:
         per_cell = run[..., None, None] if run.ndim else run  # (R, 1, 1) against (N, K)
         ids = np.asarray(robots, dtype=np.int64)
         cell = dict(robot=ids[:, None], task=np.arange(n_tasks))
+
+        def deferred(purpose: Purpose) -> streams.DeferredKey:
+            return streams.DeferredKey(streams.fold_robot(seed, per_robot, purpose, ids), n_tasks)
+
         return cls(
-            init=streams.stream_key(seed, per_cell, Purpose.THRESHOLD_INIT, **cell),
+            init=deferred(Purpose.THRESHOLD_INIT),
             select=streams.stream_key(seed, per_robot, Purpose.SELECT, robot=ids),
             tie_break=streams.stream_key(seed, per_cell, Purpose.TIE_BREAK, **cell),
+            policy=deferred(Purpose.POLICY),
         )
 
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """(..., N, K): the shape of a state."""
+        return self.policy.shape
 
-def initial_state(params: PolicyParams, keys: RobotKeys) -> np.ndarray:
-    """Thresholds uniform in [theta_min, theta_max], or probabilities 1/K (eq. 8)."""
-    if params.algorithm == "automata":
-        shape = (keys.tie_break if keys.init is None else keys.init).shape
-        return automata.initial_probabilities(shape, params.n_tasks)
-    return threshold.initial_thresholds(keys.init, params.theta_min, params.theta_max)
+    @property
+    def n_tasks(self) -> int:
+        return self.policy.n_tasks
+
+    def initial_uniform(self, slot: int = 0) -> np.ndarray:
+        """U[0, 1) per robot and task, (..., N, K), for the initial state (slot: which draw)."""
+        if self.init is None:
+            raise PolicyLoadError("the initial-state keys are spent: draw them in initial_state")
+        return streams.uniform(np.asarray(self.init), slot)
+
+    def select_uniform(self, tick: int) -> np.ndarray:
+        """U[0, 1) per robot, (..., N): the selection draw of ``tick``."""
+        return streams.uniform(self.select, tick)
+
+    def policy_uniform(self, tick: int, task: int | None = None) -> np.ndarray:
+        """U[0, 1) of the policy's own stream: per robot and task (..., N, K), or per
+        robot (..., N) for one ``task`` (any index >= 0 serves as a further slot)."""
+        if task is None:
+            return streams.uniform(np.asarray(self.policy), tick)
+        return streams.uniform(self.policy.task(task), tick)
+
+    def without_init(self) -> RobotKeys:
+        return dataclasses.replace(self, init=None)
 
 
-def choose_task(
-    params: PolicyParams, state: np.ndarray, stimulus: np.ndarray, keys: RobotKeys, tick: int
-) -> np.ndarray:
-    """Each robot's choice for this tick, (..., N) int64, -1 for idle."""
-    if params.algorithm == "automata":
-        scores, may_idle = state, False
-    else:
-        scores, may_idle = threshold.response(stimulus, state, params.steepness), True
-    if params.selection == "max":
-        return select_max(scores, keys.tie_break, tick, may_idle)
-    return select_random(scores, keys.select, tick, may_idle)
+@dataclass(frozen=True)
+class Policy:
+    """A task-selection policy: its name, parameters and the three functions of the contract.
 
-
-def learn(
-    params: PolicyParams, state: np.ndarray, task: np.ndarray, reward=None, out=None
-) -> np.ndarray:
-    """Apply the environment's feedback. ``task``: (..., N) performed (RTM) or credited (LA).
-
-    ``out=state`` updates the state in place (the simulator does; a pure caller need not).
+    ``state_name`` names the state in the log (``/robot/<id>/state``), and
+    ``prefers`` says which state value marks a robot's preferred task (the
+    highest, the lowest, or ``none`` for a state that marks no preference).
     """
-    if params.algorithm == "threshold":
-        return threshold.update_thresholds(
-            state, task, params.sigma, params.theta_min, params.theta_max, out=out
+
+    name: str
+    params: type
+    initial_state: Callable[[Any, RobotKeys], np.ndarray]
+    choose_task: Callable[[Any, np.ndarray, np.ndarray, RobotKeys, int], np.ndarray]
+    learn: Callable[[Any, np.ndarray, Feedback], np.ndarray]
+    summary: str = ""
+    state_name: str = "state"
+    prefers: str = "max"
+    source: str = ""
+    contract: int = CONTRACT_VERSION
+
+    def __post_init__(self) -> None:
+        problems = self.problems()
+        if problems:
+            raise PolicyLoadError(f"policy {self.name!r} does not keep the contract: {problems[0]}")
+
+    def problems(self) -> list[str]:
+        """What in this object breaks the contract (empty: nothing)."""
+        out = []
+        if not isinstance(self.name, str) or not _NAME.match(self.name):
+            out.append(
+                f"'name' must be a letter then letters, digits, '_', '.' or '-': {self.name!r}"
+            )
+        if not (isinstance(self.params, type) and dataclasses.is_dataclass(self.params)):
+            out.append(f"'params' must be a dataclass class: {self.params!r}")
+        else:
+            params = self.params.__dataclass_params__
+            if not params.frozen:
+                out.append(f"'params' ({self.params.__name__}) must be a frozen dataclass")
+            no_default = [f.name for f in dataclasses.fields(self.params) if not _has_default(f)]
+            if no_default:
+                out.append(f"every parameter needs a default: {', '.join(no_default)}")
+        for name in ("initial_state", "choose_task", "learn"):
+            if not callable(getattr(self, name)):
+                out.append(f"{name!r} must be a function")
+        if not isinstance(self.state_name, str) or not _FIELD.match(self.state_name):
+            out.append(f"'state_name' must be an identifier: {self.state_name!r}")
+        if self.prefers not in PREFERS:
+            out.append(f"'prefers' must be one of {', '.join(PREFERS)}: {self.prefers!r}")
+        if self.contract != CONTRACT_VERSION:
+            out.append(
+                f"it was written for contract version {self.contract!r}; this swarm keeps "
+                f"version {CONTRACT_VERSION}"
+            )
+        return out
+
+    def defaults(self):
+        """The parameters with every default."""
+        return self.params()
+
+
+def _has_default(f: dataclasses.Field) -> bool:
+    return f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+
+
+SELECTIONS = ("max", "random")
+
+
+def check_selection(selection: str) -> None:
+    """For parameter classes with a selection rule: ``max`` or ``random``."""
+    if selection not in SELECTIONS:
+        raise PolicyConfigError(
+            f"'selection' must be one of {', '.join(SELECTIONS)}: {selection!r}"
         )
-    if params.algorithm == "automata":
-        return automata.update_probabilities(state, task, reward, params.learning_rate, out=out)
-    return state  # fixed: Bonabeau's fixed thresholds never learn
-
-
-def select_max(scores: np.ndarray, tie_key: np.ndarray, tick: int, may_idle: bool) -> np.ndarray:
-    """The maximum principle: the highest score, ties broken uniformly at random.
-
-    With ``may_idle``, a robot whose scores are all 0 idles (-1). The tie-break
-    draws are made only for the rows that tie; being a pure function of the
-    coordinates, they are the same draws a full computation would make.
-    """
-    if scores.size <= SMALL_CELLS:
-        return _select_max_compact(scores, tie_key, tick, may_idle)
-    n_tasks = scores.shape[-1]
-    columns = [scores[..., j] for j in range(n_tasks)]  # K is small: slices beat axis=-1
-    best = columns[0].copy()
-    for column in columns[1:]:
-        np.maximum(best, column, out=best)
-    small = np.int8 if n_tasks < 127 else np.int64
-    count = np.zeros(best.shape, dtype=small)
-    choice = np.zeros(best.shape, dtype=small)  # the best task, where it is unique
-    hit = np.empty(best.shape, dtype=bool)
-    for j, column in enumerate(columns):
-        np.equal(column, best, out=hit)
-        count += hit
-        if j:
-            choice += np.multiply(hit, j, dtype=small)
-    tied = count > 1
-    positive = best > 0
-    if may_idle:
-        tied &= positive
-    if tied.any():
-        draw = streams.uniform(tie_key[tied], tick)
-        at_best = np.stack([column[tied] == best[tied] for column in columns], axis=-1)
-        choice[tied] = np.where(at_best, draw, -1.0).argmax(axis=-1)
-    if may_idle:
-        choice += 1
-        choice *= positive
-        choice -= 1
-    return choice.astype(np.int64)
-
-
-def select_random(scores: np.ndarray, key: np.ndarray, tick: int, may_idle: bool) -> np.ndarray:
-    """The strictly random method: one U(0,1) draw, inversion of the cumulative scores.
-
-    For RTM the scores are normalised by ``max(1, sum T)`` and the leftover mass
-    is "do nothing" (-1); LA scores are a distribution and never idle. The
-    normalisation scales the draw (``u * max(1, sum T)``) rather than dividing the
-    K partial sums; the sums run over tasks in index order.
-    """
-    if scores.size <= SMALL_CELLS:
-        return _select_random_compact(scores, key, tick, may_idle)
-    n_tasks = scores.shape[-1]
-    cumulative = [scores[..., 0]]
-    for j in range(1, n_tasks):
-        cumulative.append(cumulative[-1] + scores[..., j])
-    u = streams.uniform(key, tick)
-    if may_idle:
-        u *= np.maximum(1.0, cumulative[-1])
-    small = np.int8 if n_tasks < 127 else np.int64
-    choice = np.zeros(u.shape, dtype=small)
-    for partial in cumulative:
-        choice += partial <= u
-    if may_idle:  # past the last task: idle
-        choice -= np.multiply(choice >= n_tasks, n_tasks + 1, dtype=small)
-    else:
-        np.minimum(choice, n_tasks - 1, out=choice)
-    return choice.astype(np.int64)
-
-
-# --- a few robots (one robot process: (1, K)) --------------------------------------------------
-# The batch paths above loop over tasks with per-task slices, which pays off on large
-# arrays; for a handful of cells the call count dominates, so these take fewer calls. The
-# operations are exact (max, comparisons) or the same float operations in the same order,
-# so both paths give the same bits (tests/unit/test_policy.py checks it).
-
-SMALL_CELLS = 64
-
-
-def _select_max_compact(scores, tie_key, tick, may_idle):
-    best = scores.max(axis=-1)
-    is_best = scores == best[..., None]
-    choice = is_best.argmax(axis=-1)
-    tied = is_best.sum(axis=-1) > 1
-    positive = best > 0
-    if may_idle:
-        tied &= positive
-    if tied.any():
-        draw = streams.uniform(tie_key[tied], tick)
-        choice[tied] = np.where(is_best[tied], draw, -1.0).argmax(axis=-1)
-    if may_idle:
-        choice = np.where(positive, choice, -1)
-    return choice.astype(np.int64)
-
-
-def _select_random_compact(scores, key, tick, may_idle):
-    n_tasks = scores.shape[-1]
-    cumulative = np.cumsum(scores, axis=-1)  # in task order, as the batch path adds them
-    u = streams.uniform(key, tick)
-    if may_idle:
-        u *= np.maximum(1.0, cumulative[..., -1])
-    choice = (cumulative <= u[..., None]).sum(axis=-1)
-    if may_idle:
-        return np.where(choice >= n_tasks, -1, choice).astype(np.int64)
-    return np.minimum(choice, n_tasks - 1).astype(np.int64)

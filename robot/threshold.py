@@ -1,20 +1,84 @@
-"""Response threshold model (Bonabeau et al.), eqs. 1-3. Pure numpy."""
+"""Response threshold model (Bonabeau et al.), eqs. 1-3, and its two policies. Pure numpy.
+
+``threshold``: thresholds that learn (eqs. 2-3); ``fixed``: Bonabeau's fixed
+thresholds, which never learn (a baseline). Both select by eq. 1's responses
+with the max or the random rule (:mod:`robot.selection`).
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, field
+
 import numpy as np
 
-from environment import streams
+from robot.errors import PolicyConfigError
+from robot.policy import Feedback, Policy, RobotKeys, check_selection
+from robot.selection import select
 
-SMALL_CELLS = 64  # below this, the compact path (see robot.policy)
+SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
+SOURCE = (
+    "E. Bonabeau, G. Theraulaz, J.-L. Deneubourg, 'Quantitative study of the fixed threshold "
+    "model for the regulation of division of labour in insect societies', Proc. R. Soc. B 263, "
+    "1996; with learning (eqs. 2-3): de Lope, Maravall, Quinonez, Robotics and Autonomous "
+    "Systems, 2013"
+)
 
 
-def initial_thresholds(init_key: np.ndarray, theta_min: float, theta_max: float) -> np.ndarray:
-    """theta uniform in [theta_min, theta_max] from each robot's own stream."""
-    theta = streams.uniform(init_key, 0)
-    theta *= theta_max - theta_min
-    theta += theta_min
+@dataclass(frozen=True)
+class FixedParams:
+    selection: str = field(default="max", metadata={"help": "selection rule: max or random"})
+    theta_min: float = field(default=1.0, metadata={"help": "lowest threshold"})
+    theta_max: float = field(default=100.0, metadata={"help": "highest threshold"})
+    steepness: float = field(default=2.0, metadata={"help": "n of eq. 1, in (1, 16]"})
+
+    def __post_init__(self) -> None:
+        check_selection(self.selection)
+        if not (0 < self.theta_min <= self.theta_max < math.inf):
+            raise PolicyConfigError(
+                "'theta_min' and 'theta_max' need 0 < theta_min <= theta_max: "
+                f"{self.theta_min}, {self.theta_max}"
+            )
+        if not (1 < self.steepness <= 16):
+            raise PolicyConfigError(
+                f"'steepness' (n of eq. 1) must be in (1, 16]: {self.steepness}"
+            )
+
+
+@dataclass(frozen=True)
+class ThresholdParams(FixedParams):
+    sigma: float = field(default=1.0, metadata={"help": "learning step of eqs. 2-3, >= 0"})
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (0 <= self.sigma < math.inf):
+            raise PolicyConfigError(f"'sigma' must be >= 0: {self.sigma}")
+
+
+def initial_state(params: FixedParams, keys: RobotKeys) -> np.ndarray:
+    """Thresholds uniform in [theta_min, theta_max], each robot from its own stream."""
+    theta = keys.initial_uniform()
+    theta *= params.theta_max - params.theta_min
+    theta += params.theta_min
     return theta
+
+
+def choose_task(params: FixedParams, state, stimulus, keys: RobotKeys, tick: int) -> np.ndarray:
+    """Eq. 1's responses, by the max or the random rule; a robot that perceives no load idles."""
+    scores = response(stimulus, state, params.steepness)
+    return select(params.selection, scores, keys, tick, may_idle=True)
+
+
+def learn(params: ThresholdParams, state: np.ndarray, feedback: Feedback) -> np.ndarray:
+    """Eqs. 2-3 on the task performed."""
+    return update_thresholds(
+        state, feedback.performed, params.sigma, params.theta_min, params.theta_max
+    )
+
+
+def keep(params, state: np.ndarray, feedback: Feedback) -> np.ndarray:
+    """Fixed thresholds: nothing is learnt."""
+    return state
 
 
 def response(stimulus: np.ndarray, thresholds: np.ndarray, steepness: float) -> np.ndarray:
@@ -59,3 +123,27 @@ def update_thresholds(
         step += sigma
         np.add(thresholds[..., j], step, out=out[..., j])
     return np.clip(out, theta_min, theta_max, out=out)
+
+
+THRESHOLD = Policy(
+    name="threshold",
+    params=ThresholdParams,
+    initial_state=initial_state,
+    choose_task=choose_task,
+    learn=learn,
+    summary="Response Threshold Model: eq. 1 responses, thresholds learnt (eqs. 2-3)",
+    state_name="thresholds",
+    prefers="min",
+    source=SOURCE,
+)
+FIXED = Policy(
+    name="fixed",
+    params=FixedParams,
+    initial_state=initial_state,
+    choose_task=choose_task,
+    learn=keep,
+    summary="fixed response thresholds that never learn (Bonabeau's model, a baseline)",
+    state_name="thresholds",
+    prefers="min",
+    source=SOURCE,
+)

@@ -114,30 +114,48 @@ def switches_per_robot(run: RunLog, until_tick: int) -> float:
 def policy_summary(run: RunLog) -> dict:
     """The final policies: per-task mean, min, max, and each robot's preferred task.
 
-    RTM: a robot prefers the task with its lowest threshold (it responds to it
-    first); LA: the task with its highest probability.
+    The state is read under the name the policy gives it (``thresholds``,
+    ``probabilities``, ...; older logs: one of those two). A robot prefers the task
+    of its lowest threshold (RTM: it responds to it first), of its highest
+    probability (LA), or as the policy says (``prefers`` in the configuration).
     """
-    if not run.states:
+    kind, prefers = _state_kind(run)
+    if kind is None:
         return {"kind": None}
-    kind = (
-        "probabilities"
-        if any("probabilities" in s for s in run.states.values())
-        else ("thresholds")
-    )
     ids = sorted(r for r, s in run.states.items() if kind in s)
     values = np.asarray([run.states[r][kind] for r in ids], dtype=np.float64)
-    best = values.argmax(axis=1) if kind == "probabilities" else values.argmin(axis=1)
     k = values.shape[1]
-    return {
+    out = {
         "kind": kind,
+        "prefers": prefers,
         "robots": len(ids),
         "tick": int(max(run.states[r]["tick"] for r in ids)),
         "mean": values.mean(axis=0).tolist(),
         "min": values.min(axis=0).tolist(),
         "max": values.max(axis=0).tolist(),
-        "preferred": {str(r): int(t) for r, t in zip(ids, best, strict=True)},
-        "specialists": np.bincount(best, minlength=k).tolist(),
     }
+    if prefers != "none":
+        best = values.argmax(axis=1) if prefers == "max" else values.argmin(axis=1)
+        out["preferred"] = {str(r): int(t) for r, t in zip(ids, best, strict=True)}
+        out["specialists"] = np.bincount(best, minlength=k).tolist()
+    return out
+
+
+LEGACY_PREFERS = {"thresholds": "min", "probabilities": "max"}
+
+
+def _state_kind(run: RunLog) -> tuple[str | None, str]:
+    """The state's field name in this log, and which value marks the preferred task."""
+    named = run.metadata.get("config", {}).get("policy", {})
+    name = named.get("state_name") if isinstance(named, dict) else None
+    found = {k for s in run.states.values() for k in s if k != "tick"}
+    if name not in found:  # a log from before the contract, or without the name
+        name = next((k for k in ("probabilities", "thresholds") if k in found), None)
+        name = name or (sorted(found)[0] if found else None)
+    prefers = named.get("prefers") if isinstance(named, dict) else None
+    if prefers not in ("max", "min", "none"):
+        prefers = LEGACY_PREFERS.get(name, "max")
+    return name, prefers
 
 
 @lru_cache(maxsize=256)
@@ -160,7 +178,7 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
         "source": run.source,
         "torn": run.torn is not None,
         "algorithm": cfg.algorithm,
-        "selection": cfg.policy.selection,
+        "selection": cfg.policy.get("selection"),
         "robots": cfg.robots,
         "loads0": list(cfg.world.loads),
         "noise": cfg.world.noise,

@@ -85,10 +85,11 @@ def analyze(
     result = {"n": len(runs), "runs": runs, "mean": analysis.aggregate(runs)}
     if plot is not None:
         from orchestrator.analysis.plots import plot_runs
+        from orchestrator.cli.summaries import policy_label
 
         loads, robots = analysis.curves(runs)
         first = runs[0]
-        title = f"{first['algorithm']}/{first['selection']}, {first['robots']} robots, noise {first['noise']:g}"
+        title = f"{policy_label(first)}, {first['robots']} robots, noise {first['noise']:g}"
         plot_runs(loads, robots, plot, title + (f" ({len(runs)} logs)" if len(runs) > 1 else ""))
         result["plot"] = str(plot)
     if json_out:

@@ -39,6 +39,23 @@ def _names(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
     return values
 
 
+def _policies(text: str) -> tuple[str, ...]:
+    from robot.errors import PolicyLoadError
+    from robot.registry import REGISTRY
+
+    values = tuple(dict.fromkeys(x.strip() for x in text.split(",") if x.strip()))
+    if not values:
+        raise typer.BadParameter(
+            "expected some policies, e.g. threshold,automata,lrp", param_hint="'--algorithms'"
+        )
+    for name in values:
+        try:
+            REGISTRY.get(name)
+        except PolicyLoadError as err:
+            raise typer.BadParameter(str(err), param_hint="'--algorithms'") from None
+    return values
+
+
 @app.command("paper")
 def paper(
     out: Annotated[
@@ -55,7 +72,11 @@ def paper(
         typer.Option("--emulate", help="Run every repetition in the process emulator (lockstep)."),
     ] = False,
     algorithms: Annotated[
-        str, typer.Option(help="Subset of threshold,automata.")
+        str,
+        typer.Option(
+            help="Policies, comma-separated: the paper's threshold,automata, or any registered "
+            "one ('swarm policy list') or package.module:Name."
+        ),
     ] = "threshold,automata",
     selections: Annotated[str, typer.Option(help="Subset of max,random.")] = "max,random",
     noises: Annotated[
@@ -73,7 +94,7 @@ def paper(
 ) -> None:
     """The paper's experiments: RTM and LA, max and random, noise levels, static and dynamic loads."""
     plan = ex.Plan(
-        algorithms=_names(algorithms, ex.ALGORITHMS, "'--algorithms'"),
+        algorithms=_policies(algorithms),
         selections=_names(selections, ex.SELECTIONS, "'--selections'"),
         noises=_floats(noises, "'--noises'"),
         lambdas=tuple(v for v in _floats(lambdas, "'--lambdas'") if v > 0),

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from enum import StrEnum
+import tomllib
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -17,28 +18,43 @@ import typer
 from environment.emulation import Emulation
 from environment.errors import ConfigError
 from environment.world import WorldParams
-from orchestrator.config import RunConfig
-from robot.errors import PolicyConfigError
-from robot.policy import PolicyParams
-
-
-class Algorithm(StrEnum):
-    threshold = "threshold"
-    automata = "automata"
-    fixed = "fixed"
-    oracle = "oracle"
-
-
-class Selection(StrEnum):
-    max = "max"
-    random = "random"
-
+from orchestrator.config import ORACLE, RunConfig
+from robot.errors import PolicyConfigError, PolicyLoadError
+from robot.registry import PolicySpec
 
 MODEL = "Model"
+POLICY = "Policy (see 'swarm policy list' and 'swarm policy show NAME')"
 AlgorithmOpt = Annotated[
-    Algorithm, typer.Option(help="Task-selection policy.", rich_help_panel=MODEL)
+    str,
+    typer.Option(
+        help="Task-selection policy: a registered name, package.module:Name, or oracle (the "
+        "central allocator, sim only). Registered: see the list below.",
+        rich_help_panel=POLICY,
+    ),
 ]
-SelectionOpt = Annotated[Selection, typer.Option(help="Selection rule.", rich_help_panel=MODEL)]
+SelectionOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Selection rule of policies that have one: max or random (default: the policy's).",
+        rich_help_panel=POLICY,
+    ),
+]
+ParamOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--param",
+        metavar="NAME=VALUE",
+        help="A policy parameter, e.g. --param learning_rate=0.1. Repeatable.",
+        rich_help_panel=POLICY,
+    ),
+]
+ParamFileOpt = Annotated[
+    Path | None,
+    typer.Option(
+        help="A TOML file of policy parameters (name = value); --param overrides it.",
+        rich_help_panel=POLICY,
+    ),
+]
 RobotsOpt = Annotated[int, typer.Option(min=1, help="Number of robots N.", rich_help_panel=MODEL)]
 LoadsOpt = Annotated[
     str,
@@ -74,15 +90,29 @@ MaxTicksOpt = Annotated[
     int, typer.Option(min=1, help="Stop a run that has not cleared after this many ticks.")
 ]
 SigmaOpt = Annotated[
-    float, typer.Option(min=0.0, help="RTM threshold step sigma (eqs. 2-3).", rich_help_panel=MODEL)
+    float | None,
+    typer.Option(
+        help="RTM threshold step sigma (eqs. 2-3): --param sigma.", rich_help_panel=POLICY
+    ),
 ]
-ThetaMinOpt = Annotated[float, typer.Option(help="RTM lowest threshold.", rich_help_panel=MODEL)]
-ThetaMaxOpt = Annotated[float, typer.Option(help="RTM highest threshold.", rich_help_panel=MODEL)]
+ThetaMinOpt = Annotated[
+    float | None,
+    typer.Option(help="RTM lowest threshold: --param theta_min.", rich_help_panel=POLICY),
+]
+ThetaMaxOpt = Annotated[
+    float | None,
+    typer.Option(help="RTM highest threshold: --param theta_max.", rich_help_panel=POLICY),
+]
 SteepnessOpt = Annotated[
-    float, typer.Option(help="RTM steepness n > 1 (eq. 1).", rich_help_panel=MODEL)
+    float | None,
+    typer.Option(help="RTM steepness n > 1 (eq. 1): --param steepness.", rich_help_panel=POLICY),
 ]
 LearningRateOpt = Annotated[
-    float, typer.Option(help="LA learning rate lambda in (0, 1) (eqs. 5-6).", rich_help_panel=MODEL)
+    float | None,
+    typer.Option(
+        help="LA learning rate lambda in (0, 1) (eqs. 5-6): --param learning_rate.",
+        rich_help_panel=POLICY,
+    ),
 ]
 WorkRatesOpt = Annotated[
     str | None,
@@ -131,13 +161,18 @@ def parse_work_rates(text: str | None) -> tuple[tuple[int, ...], ...] | None:
     return tuple(tuple(int(x) for x in r.split(",")) for r in rows)
 
 
+# options that set a policy parameter of the same name (kept from before --param)
+PARAMETER_OPTIONS = ("selection", "sigma", "theta_min", "theta_max", "steepness", "learning_rate")
+
+
 def option_name(message: str) -> str:
     """Rewrite a domain error's field names ('max_ticks') as the CLI's (--max-ticks)."""
-    classes = (RunConfig, WorldParams, PolicyParams, Emulation)
+    classes = (RunConfig, WorldParams, Emulation)
     names = {f.name for cls in classes for f in dataclasses.fields(cls)} | {"crash"}
+    names |= set(PARAMETER_OPTIONS)
     for name in names:
         message = message.replace(f"'{name}'", "--" + name.replace("_", "-"))
-    return message.replace("'n_tasks'", "the number of tasks (--loads)")
+    return re.sub(r"'([a-z_][a-z0-9_]*)' must", r"--param \1 must", message)
 
 
 MODEL_OPTIONS = (
@@ -156,6 +191,8 @@ MODEL_OPTIONS = (
     "steepness",
     "learning_rate",
     "work_rates",
+    "param",
+    "param_file",
 )
 
 
@@ -164,10 +201,65 @@ def model_options(values: dict) -> dict:
     return {name: values[name] for name in MODEL_OPTIONS}
 
 
+def parse_params(pairs: list[str] | None) -> dict[str, str]:
+    out = {}
+    for pair in pairs or ():
+        name, eq, value = pair.partition("=")
+        if not eq or not name.strip():
+            raise typer.BadParameter(
+                f"expected NAME=VALUE such as learning_rate=0.1, got {pair!r}",
+                param_hint="'--param'",
+            )
+        out[name.strip()] = value.strip()
+    return out
+
+
+def read_param_file(path: Path | None) -> dict:
+    if path is None:
+        return {}
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except OSError as err:
+        raise typer.BadParameter(
+            f"cannot read {path}: {err.strerror}", param_hint="'--param-file'"
+        ) from None
+    except tomllib.TOMLDecodeError as err:
+        raise typer.BadParameter(
+            f"{path} is not valid TOML ({err}); write one name = value per line",
+            param_hint="'--param-file'",
+        ) from None
+
+
+def policy_spec(algorithm: str, values: dict) -> PolicySpec:
+    """The policy of ``--algorithm`` with the parameters given; usage errors name the option."""
+    name = "threshold" if algorithm == ORACLE else algorithm
+    try:
+        spec = PolicySpec.make(name)
+    except PolicyLoadError as err:
+        raise typer.BadParameter(str(err), param_hint="'--algorithm'") from None
+    if algorithm == ORACLE:
+        return spec  # the oracle has no policy of its own; these values are not used
+    try:
+        return PolicySpec.make(name, values)
+    except PolicyConfigError as err:
+        raise typer.BadParameter(option_name(str(err))) from None
+
+
+def policy_values(
+    *, param: list[str] | None, param_file: Path | None, **options: object
+) -> dict[str, object]:
+    """The policy parameters given: the file's, then the named options', then --param's."""
+    values = dict(read_param_file(param_file))
+    values.update({k: v for k, v in options.items() if v is not None})
+    values.update(parse_params(param))
+    return values
+
+
 def build_config(
     *,
-    algorithm: Algorithm,
-    selection: Selection,
+    algorithm: str,
+    selection: str | None,
     robots: int,
     loads: str,
     noise: float,
@@ -176,15 +268,28 @@ def build_config(
     runs: int,
     seed: int,
     max_ticks: int,
-    sigma: float,
-    theta_min: float,
-    theta_max: float,
-    steepness: float,
-    learning_rate: float,
+    sigma: float | None,
+    theta_min: float | None,
+    theta_max: float | None,
+    steepness: float | None,
+    learning_rate: float | None,
     work_rates: str | None,
+    param: list[str] | None = None,
+    param_file: Path | None = None,
 ) -> RunConfig:
     """Parse and validate; a bad value raises typer.BadParameter naming the option."""
     load_values = parse_loads(loads)
+    values = policy_values(
+        param=param,
+        param_file=param_file,
+        selection=selection,
+        sigma=sigma,
+        theta_min=theta_min,
+        theta_max=theta_max,
+        steepness=steepness,
+        learning_rate=learning_rate,
+    )
+    spec = policy_spec(algorithm, values)
     try:
         world = WorldParams(
             loads=load_values,
@@ -193,24 +298,14 @@ def build_config(
             arrival_decay=arrival_decay,
             max_ticks=max_ticks,
         )
-        policy = PolicyParams(
-            algorithm="threshold" if algorithm is Algorithm.oracle else algorithm.value,
-            selection=selection.value,
-            n_tasks=len(load_values),
-            theta_min=theta_min,
-            theta_max=theta_max,
-            steepness=steepness,
-            sigma=sigma,
-            learning_rate=learning_rate,
-        )
         return RunConfig(
             world=world,
-            policy=policy,
-            algorithm=algorithm.value,
+            policy=spec,
+            algorithm=algorithm if algorithm == ORACLE else spec.name,
             robots=robots,
             runs=runs,
             seed=seed,
             work_rates=parse_work_rates(work_rates),
         )
-    except (ConfigError, PolicyConfigError) as err:
+    except ConfigError as err:
         raise typer.BadParameter(option_name(str(err))) from None

@@ -15,8 +15,8 @@ from orchestrator.sim.summary import sim_summary
 
 
 def sim(
-    algorithm: o.AlgorithmOpt = o.Algorithm.threshold,
-    selection: o.SelectionOpt = o.Selection.max,
+    algorithm: o.AlgorithmOpt = "threshold",
+    selection: o.SelectionOpt = None,
     robots: o.RobotsOpt = 30,
     loads: o.LoadsOpt = "100,200,300,400",
     noise: o.NoiseOpt = 0.005,
@@ -25,12 +25,14 @@ def sim(
     runs: Annotated[int, typer.Option(min=1, help="Independent repetitions R.")] = 10,
     seed: o.SeedOpt = 0,
     max_ticks: o.MaxTicksOpt = 10_000,
-    sigma: o.SigmaOpt = 1.0,
-    theta_min: o.ThetaMinOpt = 1.0,
-    theta_max: o.ThetaMaxOpt = 100.0,
-    steepness: o.SteepnessOpt = 2.0,
-    learning_rate: o.LearningRateOpt = 0.2,
+    sigma: o.SigmaOpt = None,
+    theta_min: o.ThetaMinOpt = None,
+    theta_max: o.ThetaMaxOpt = None,
+    steepness: o.SteepnessOpt = None,
+    learning_rate: o.LearningRateOpt = None,
     work_rates: o.WorkRatesOpt = None,
+    param: o.ParamOpt = None,
+    param_file: o.ParamFileOpt = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -55,7 +57,7 @@ def sim(
     else:
         result = simulate(cfg)
     elapsed = time.perf_counter() - started
-    optimum = result if cfg.algorithm == "oracle" else simulate(cfg.with_(algorithm="oracle"))
+    optimum = result if cfg.oracle else simulate(cfg.with_(algorithm="oracle"))
     summary = sim_summary(result, optimum)
     summary["wall_s"] = elapsed
     if json_out:

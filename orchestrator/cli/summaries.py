@@ -16,11 +16,16 @@ def _fmt(x, digits=2) -> str:
     return str(x)
 
 
+def policy_label(run: dict) -> str:
+    """``threshold/max``; a policy with no selection rule by its name alone."""
+    return run["algorithm"] + (f"/{run['selection']}" if run.get("selection") else "")
+
+
 def print_sim_summary(s: dict, out: Path | None = None) -> None:
     console = Console()
     mode = "dynamic" if s["dynamic"] else "static"
     title = (
-        f"swarm sim: {s['algorithm']}/{s['selection']}, {s['robots']} robots, "
+        f"swarm sim: {policy_label(s)}, {s['robots']} robots, "
         f"{s['runs']} runs, {mode} loads {s['loads']}, noise {s['noise']}, seed {s['seed']}"
     )
     console.print(f"[bold]{title}[/bold]")

@@ -32,15 +32,17 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import analyze, experiment, sim, up
+    from orchestrator.cli import analyze, experiment, policy, sim, up
 
-    app.command("sim")(sim.sim)
-    app.command("up")(up.up)
+    policies = policy.catalogue()  # the registered policies and their parameters, in --help
+    app.command("sim", epilog=policies)(sim.sim)
+    app.command("up", epilog=policies)(up.up)
     app.command("robot")(up.robot)
     app.command("analyze")(analyze.analyze)
     app.command("compare")(analyze.compare)
     app.add_typer(analyze.log_app, name="log")
     app.add_typer(experiment.app, name="experiment")
+    app.add_typer(policy.app, name="policy")
 
 
 _register()

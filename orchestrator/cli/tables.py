@@ -8,6 +8,7 @@ from rich.console import Console
 from rich.table import Table
 
 from orchestrator.analysis import EMULATED_MEASURES, MEASURES
+from orchestrator.cli.summaries import policy_label
 
 
 def _f(x, digits: int = 1) -> str:
@@ -27,7 +28,7 @@ def _name(run: dict) -> str:
 def _config(run: dict) -> str:
     mode = "dynamic" if run["dynamic"] else "static"
     return (
-        f"{run['algorithm']}/{run['selection']}, {run['robots']} robots, loads {run['loads0']}, "
+        f"{policy_label(run)}, {run['robots']} robots, loads {run['loads0']}, "
         f"noise {run['noise']:g}, {mode}"
     )
 
@@ -104,6 +105,7 @@ def _interval(s: dict, digits: int = 2) -> str:
 def _print_tasks(console: Console, runs: list[dict]) -> None:
     kinds = {r["policy"]["kind"] for r in runs} - {None}
     value = {"thresholds": "mean threshold", "probabilities": "mean probability"}
+    value.update({k: f"mean {k}" for k in kinds - set(value)})
     table = Table(title="per task: robots engaged and the final policies", header_style="bold")
     for col in (
         "run",
@@ -124,12 +126,12 @@ def _print_tasks(console: Console, runs: list[dict]) -> None:
                 _f(rp["mean"][j] if rp["mean"] else None, 2),
                 _f(rp["max"][j] if rp["max"] else None),
                 f"{pol['mean'][j]:.{digits}f}" if pol["kind"] else "-",
-                str(pol["specialists"][j]) if pol["kind"] else "-",
+                str(pol["specialists"][j]) if pol.get("specialists") else "-",
             )
         table.add_section()
     table.caption = (
         "final policy: each robot's last logged state; a robot prefers the task of its lowest "
-        "threshold (RTM) or highest probability (LA)"
+        "threshold (RTM), highest probability (LA), or as its policy says"
     )
     console.print(table)
 

@@ -16,6 +16,7 @@ import typer
 from environment.emulation import Crash, Emulation
 from environment.errors import ConfigError
 from orchestrator.cli import options as o
+from orchestrator.config import ORACLE
 
 EMU = "Emulation"
 _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
@@ -60,20 +61,22 @@ LeaseOpt = Annotated[
 
 def up(
     robots: o.RobotsOpt = 30,
-    algorithm: o.AlgorithmOpt = o.Algorithm.threshold,
-    selection: o.SelectionOpt = o.Selection.max,
+    algorithm: o.AlgorithmOpt = "threshold",
+    selection: o.SelectionOpt = None,
     loads: o.LoadsOpt = "100,200,300,400",
     noise: o.NoiseOpt = 0.005,
     arrivals: o.ArrivalsOpt = None,
     arrival_decay: o.DecayOpt = 1.0,
     seed: o.SeedOpt = 0,
     max_ticks: o.MaxTicksOpt = 10_000,
-    sigma: o.SigmaOpt = 1.0,
-    theta_min: o.ThetaMinOpt = 1.0,
-    theta_max: o.ThetaMaxOpt = 100.0,
-    steepness: o.SteepnessOpt = 2.0,
-    learning_rate: o.LearningRateOpt = 0.2,
+    sigma: o.SigmaOpt = None,
+    theta_min: o.ThetaMinOpt = None,
+    theta_max: o.ThetaMaxOpt = None,
+    steepness: o.SteepnessOpt = None,
+    learning_rate: o.LearningRateOpt = None,
     work_rates: o.WorkRatesOpt = None,
+    param: o.ParamOpt = None,
+    param_file: o.ParamFileOpt = None,
     lockstep: Annotated[
         bool,
         typer.Option(
@@ -152,7 +155,7 @@ def up(
     ] = False,
 ) -> None:
     """Run the process emulator: an environment hub and one OS process per robot, over Zenoh."""
-    if algorithm is o.Algorithm.oracle:
+    if algorithm == ORACLE:
         raise typer.BadParameter(
             "oracle is a central allocator with no robots of its own; use it in 'swarm sim'",
             param_hint="'--algorithm'",

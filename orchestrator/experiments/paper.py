@@ -22,15 +22,22 @@ import numpy as np
 
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
-from robot.policy import PolicyParams
+from robot.registry import PolicySpec, parameter_types
 
-ALGORITHMS = ("threshold", "automata")
+ALGORITHMS = ("threshold", "automata")  # the paper's; any registered policy may join them
 SELECTIONS = ("max", "random")
 NOISES = (0.0, 0.005, 0.05, 0.2)
 LAMBDAS = (10.0, 20.0)
 LOADS = (100, 200, 300, 400)
 DECAY = 1.0
-NAMES = {"threshold": "RTM", "automata": "LA"}
+
+
+class _Names(dict):
+    def __missing__(self, name: str) -> str:
+        return name  # a policy beyond the paper's goes by its own name
+
+
+NAMES = _Names(threshold="RTM", automata="LA")
 # fig4: RTM static; fig5: LA static; fig6: RTM dynamic; fig7: LA dynamic (the brief's reading)
 FIGURES = {
     "fig4": ("threshold", False),
@@ -44,10 +51,15 @@ class ExperimentError(Exception):
     """A run of the experiment could not be done; the message says which and why."""
 
 
+def has_selection(algorithm: str) -> bool:
+    """Whether a policy has a selection rule (max/random); those without run once per cell."""
+    return "selection" in parameter_types(PolicySpec.make(algorithm).policy.params)
+
+
 @dataclass(frozen=True, order=True)
 class Setting:
     algorithm: str
-    selection: str
+    selection: str  # "" for a policy with no selection rule
     noise: float
     lambda0: float = 0.0  # 0: static loads
 
@@ -58,11 +70,14 @@ class Setting:
     @property
     def name(self) -> str:
         mode = f"dyn{self.lambda0:g}" if self.lambda0 > 0 else "static"
-        return f"{NAMES[self.algorithm]}-{self.selection}-n{self.noise:g}-{mode}"
+        rule = f"-{self.selection}" if self.selection else ""
+        algorithm = "".join(c if c.isalnum() or c in "._" else "_" for c in NAMES[self.algorithm])
+        return f"{algorithm}{rule}-n{self.noise:g}-{mode}"
 
     def label(self) -> str:
         mode = f"dynamic, lambda0 {self.lambda0:g}" if self.lambda0 > 0 else "static"
-        return f"{NAMES[self.algorithm]} {self.selection}, noise {self.noise:g}, {mode}"
+        rule = f" {self.selection}" if self.selection else ""
+        return f"{NAMES[self.algorithm]}{rule}, noise {self.noise:g}, {mode}"
 
 
 @dataclass(frozen=True)
@@ -85,7 +100,7 @@ class Plan:
         return [
             Setting(a, s, n, lam)
             for a in self.algorithms
-            for s in self.selections
+            for s in (self.selections if has_selection(a) else ("",))
             for lam in modes
             for n in self.noises
         ]
@@ -99,13 +114,12 @@ class Plan:
             arrival_decay=DECAY,
             max_ticks=self.max_ticks,
         )
-        policy = PolicyParams(
-            algorithm=setting.algorithm, selection=setting.selection, n_tasks=len(self.loads)
-        )
+        rule = {"selection": setting.selection} if setting.selection else {}
+        policy = PolicySpec.make(setting.algorithm, rule)
         return RunConfig(
             world=world,
             policy=policy,
-            algorithm=setting.algorithm,
+            algorithm=policy.name,
             robots=self.robots,
             runs=1,
             seed=self.seed + repetition,

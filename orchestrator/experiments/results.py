@@ -71,7 +71,13 @@ def write_figures(outcomes: Sequence[Outcome], out_dir: Path, runs_label: str) -
     from orchestrator.analysis.plots import plot_grid
 
     written = []
-    for name, (algorithm, dynamic) in FIGURES.items():
+    figures = dict(FIGURES)
+    for algorithm in dict.fromkeys(o.setting.algorithm for o in outcomes):
+        if algorithm not in {a for a, _ in FIGURES.values()}:  # beyond the paper: its own two
+            tag = "".join(c if c.isalnum() or c in "._" else "_" for c in algorithm)
+            figures[f"policy-{tag}-static"] = (algorithm, False)
+            figures[f"policy-{tag}-dynamic"] = (algorithm, True)
+    for name, (algorithm, dynamic) in figures.items():
         mine = [
             o
             for o in outcomes
@@ -82,7 +88,7 @@ def write_figures(outcomes: Sequence[Outcome], out_dir: Path, runs_label: str) -
         rows, cols, panels, notes = [], [], {}, {}
         for o in sorted(mine, key=lambda o: (o.setting.selection, o.setting.lambda0)):
             s = o.setting
-            rlabel = s.selection + (f"\nλ0 = {s.lambda0:g}" if dynamic else "")
+            rlabel = (s.selection or "its own rule") + (f"\nλ0 = {s.lambda0:g}" if dynamic else "")
             clabel = f"noise {s.noise:g}"
             rows += [rlabel] if rlabel not in rows else []
             cols += [clabel] if clabel not in cols else []
@@ -94,5 +100,7 @@ def write_figures(outcomes: Sequence[Outcome], out_dir: Path, runs_label: str) -
         cols.sort(key=lambda c: float(c.split()[-1]))
         kind = "dynamic Poisson arrivals (alpha 1)" if dynamic else "static loads"
         title = f"{name}: {NAMES[algorithm]} ({algorithm}), {kind}, {runs_label}"
+        if NAMES[algorithm] == algorithm:
+            title = f"{name}: {algorithm}, {kind}, {runs_label}"
         written.append(plot_grid(panels, rows, cols, out_dir / f"{name}.png", title, notes))
     return written

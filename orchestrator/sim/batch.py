@@ -15,9 +15,10 @@ import numpy as np
 
 from environment import oracle, streams, world
 from environment.streams import Purpose
-from orchestrator.config import RunConfig
+from orchestrator.config import ORACLE, RunConfig
 from orchestrator.sim.workers import shared_zeros
-from robot import policy as core
+from robot.errors import PolicyLoadError
+from robot.policy import Feedback, RobotKeys
 
 NEVER = np.iinfo(np.int64).max  # the last arrival tick of arrivals that never end
 
@@ -34,7 +35,7 @@ class TickRecord:
     wasted: int
     stimulus: np.ndarray  # (N, K) what each robot perceived
     choice: np.ndarray  # (N,)
-    feedback: np.ndarray  # (N,) performed task (RTM) or reward (LA) for this tick
+    feedback: Feedback | None  # (N,) each: what the robots learnt from this tick (None: oracle)
     state: np.ndarray  # (N, K) after learning
 
 
@@ -63,40 +64,39 @@ class Keys:
     """The fixed parts of every stream some runs draw from, task-major.
 
     ``segments`` are (seed, run indices) pairs, one per configuration. The values
-    are those of :meth:`core.RobotKeys.make` and :func:`streams.stream_key`; only
-    the memory order differs, and the tie-break key is finished on demand.
+    are those of :meth:`RobotKeys.make` and :func:`streams.stream_key`; only the
+    memory order differs, and the per-task keys are finished on demand.
     """
 
-    def __init__(self, segments: list[tuple[int, np.ndarray]], robots: int, n_tasks: int, init):
+    def __init__(self, segments: list[tuple[int, np.ndarray]], robots: int, n_tasks: int):
         ids, tasks = np.arange(robots), np.arange(n_tasks)
         half = (n_tasks + 1) // 2  # observe() reads the noise keys of the lower half only
         runs = sum(len(r) for _, r in segments)
-        init_key = np.empty((n_tasks, runs, robots), dtype=np.uint64) if init else None
         noise = np.zeros((n_tasks, runs, robots), dtype=np.uint64)  # the upper half untouched
         at = 0
         for seed, run in segments:
             rows = slice(at, at + len(run))
-            for key, purpose, n in (
-                (init_key, Purpose.THRESHOLD_INIT, n_tasks),
-                (noise, Purpose.NOISE, half),
-            ):
-                if key is not None:
-                    task = tasks[:n, None, None]
-                    streams.stream_key(seed, run[:, None], purpose, ids, task, out=key[:n, rows])
+            task = tasks[:half, None, None]
+            streams.stream_key(seed, run[:, None], Purpose.NOISE, ids, task, out=noise[:half, rows])
             at += len(run)
         segment_keys = [
             (
+                streams.fold_robot(s, r[:, None], Purpose.THRESHOLD_INIT, robot=ids),
                 streams.stream_key(s, r[:, None], Purpose.SELECT, robot=ids),
                 streams.fold_robot(s, r[:, None], Purpose.TIE_BREAK, robot=ids),
+                streams.fold_robot(s, r[:, None], Purpose.POLICY, robot=ids),
                 streams.stream_key(s, r[:, None], Purpose.ARRIVAL, task=tasks),
             )
             for s, r in segments
         ]
-        select, tie, arrival = (np.concatenate(part) for part in zip(*segment_keys, strict=True))
-        self.robot = core.RobotKeys(
-            init=None if init_key is None else np.moveaxis(init_key, 0, -1),
+        init, select, tie, own, arrival = (
+            np.concatenate(part) for part in zip(*segment_keys, strict=True)
+        )
+        self.robot = RobotKeys(
+            init=streams.DeferredKey(init, n_tasks),
             select=select,
             tie_break=streams.DeferredKey(tie, n_tasks),
+            policy=streams.DeferredKey(own, n_tasks),
         )
         self.noise = np.moveaxis(noise, 0, -1)
         self.arrival = arrival
@@ -104,8 +104,7 @@ class Keys:
     def keep(self, rows: np.ndarray) -> None:
         """Forget every run but ``rows`` (a mask); the initialisation key is gone by then."""
         r = self.robot
-        tie = streams.DeferredKey(r.tie_break.partial[rows], r.tie_break.n_tasks)
-        self.robot = core.RobotKeys(None, r.select[rows], tie)
+        self.robot = RobotKeys(None, r.select[rows], r.tie_break.take(rows), r.policy.take(rows))
         self.noise, self.arrival = task_major(self.noise[rows]), self.arrival[rows]
 
 
@@ -114,7 +113,8 @@ class Runs:
 
     def __init__(self, cfgs: Sequence[RunConfig], shared: bool = False) -> None:
         first = cfgs[0]
-        self.cfgs, self.policy, self.algorithm = list(cfgs), first.policy, first.algorithm
+        self.cfgs, self.spec, self.algorithm = list(cfgs), first.policy, first.algorithm
+        self.policy, self.params = self.spec.policy, self.spec.params
         self.N, self.K = first.robots, first.world.n_tasks
         self.rates = first.rates()
         self.oracle_rates = (
@@ -144,8 +144,7 @@ class Runs:
         self.makespan = self.zeros(total, dtype=np.int64)
         self.makespan[:] = per_run(self.max_ticks, np.int64)
         self.stats = self.zeros((4, total), dtype=np.int64)  # work, wasted, idle, switches
-        self.final_state = self.zeros((total, self.N, self.K), dtype=np.float64)
-        self.saved_tick = self.zeros(total, dtype=np.int64)  # the tick final_state is as of
+        self.final_state = self.zeros((total, self.N, self.K), dtype=np.float64)  # at the run's end
         self.last_tick = np.full(len(cfgs), -1)  # a group's last tick, once it has ended
 
     def segments(self, rows: np.ndarray) -> list[tuple[int, np.ndarray]]:
@@ -160,10 +159,15 @@ class Chunk:
 
     def __init__(self, runs: Runs, rows: np.ndarray) -> None:
         self.runs, self.rows = runs, rows
-        self.keys = Keys(runs.segments(rows), runs.N, runs.K, init=runs.algorithm != "automata")
-        self.state = task_major(core.initial_state(runs.policy, self.keys.robot))
-        robot_keys = self.keys.robot  # the initialisation key is spent: let it go
-        self.keys.robot = core.RobotKeys(None, robot_keys.select, robot_keys.tie_break)
+        self.keys = Keys(runs.segments(rows), runs.N, runs.K)
+        shape = (len(rows), runs.N, runs.K)
+        if runs.algorithm == ORACLE:
+            state = np.zeros(shape)
+        else:
+            state = runs.policy.initial_state(runs.params, self.keys.robot)
+            check_state(runs.spec.name, "initial_state", state, shape)
+        self.state = task_major(state)
+        self.keys.robot = self.keys.robot.without_init()  # spent: let it go
         self.loads = runs.loads0[rows].copy()
         self.noise = runs.noise[rows]
         self.rates0, self.decay = runs.rates0[rows], runs.decay[rows, None]
@@ -176,7 +180,7 @@ class Chunk:
         self.logged, self.record = False, None  # logged: holds run 0, for on_tick
 
     def step(self, tick: int) -> None:
-        runs, pol = self.runs, self.runs.policy
+        runs = self.runs
         if tick <= self.last_arrival.max(initial=-1):
             rates = world.decayed_rates(self.rates0, self.decay, tick)
             arrived = streams.poisson(self.keys.arrival, tick, rates)
@@ -184,21 +188,24 @@ class Chunk:
         else:
             arrived = None
         loads = self.loads
-        if runs.algorithm == "oracle":
+        feedback = None
+        if runs.algorithm == ORACLE:
             stimulus = None
             choice = oracle.assign(loads, runs.oracle_rates)
+            work = world.apply_work(loads, choice, runs.rates)
         else:
             noise = self.noise[0] if (self.noise == self.noise[0]).all() else self.noise
             stimulus = world.observe(loads, noise, self.keys.noise, tick)
-            choice = core.choose_task(pol, self.state, stimulus, self.keys.robot, tick)
-        work = world.apply_work(loads, choice, runs.rates)
-        feedback = None
-        if runs.algorithm == "threshold":
-            feedback = work.performed
-            core.learn(pol, self.state, feedback, out=self.state)
-        elif runs.algorithm == "automata":
-            feedback = world.rewards(stimulus, choice, work.robots_on)
-            core.learn(pol, self.state, choice, feedback, out=self.state)
+            pol, params = runs.policy, runs.params
+            choice = pol.choose_task(params, self.state, stimulus, self.keys.robot, tick)
+            check_choice(runs.spec.name, choice, self.state.shape[:-1], runs.K)
+            work = world.apply_work(loads, choice, runs.rates)
+            reward = world.rewards(stimulus, choice, work.robots_on)
+            feedback = Feedback(work.performed, choice, reward)
+            state = pol.learn(params, self.state, feedback)
+            if state is not self.state:
+                check_state(runs.spec.name, "learn", state, self.state.shape)
+                self.state = state
         self._tally(choice, work)
         self.loads = work.loads
         if self.logged:
@@ -225,16 +232,20 @@ class Chunk:
         last += small
 
     def cleared_now(self, tick: int) -> np.ndarray:
-        """Rows whose run clears at this tick (docs/model.md, "Ending and measures"); marks them inactive."""
+        """Rows whose run clears at this tick (docs/model.md, "Ending and measures"); marks
+        them inactive and keeps their state as the run's final state."""
         now = self.active & (tick >= self.last_arrival) & (self.loads.sum(axis=-1) == 0)
+        if now.any():
+            self.runs.final_state[self.rows[now]] = self.state[now]
         self.active &= ~now
         return now
 
-    def drop(self, leaving: np.ndarray, tick: int) -> None:
-        """Hand the results of ``leaving`` rows (as of ``tick``) to the batch, and forget them."""
+    def drop(self, leaving: np.ndarray) -> None:
+        """Hand the results of ``leaving`` rows to the batch, and forget them. A run still
+        active (it ran to max_ticks) ends now; a cleared one kept its state when it cleared."""
         runs, rows = self.runs, self.rows[leaving]
-        runs.final_state[rows] = self.state[leaving]
-        runs.saved_tick[rows] = tick
+        still = leaving & self.active
+        runs.final_state[self.rows[still]] = self.state[still]
         runs.stats[:, rows] = self.stats[:, leaving]
         keep = ~leaving
         self.rows, self.loads, self.noise = self.rows[keep], self.loads[keep], self.noise[keep]
@@ -245,8 +256,33 @@ class Chunk:
         self.keys.keep(keep)
 
 
+def check_choice(name: str, choice, shape: tuple[int, ...], n_tasks: int) -> None:
+    """A policy's choices must be integers in -1..K-1, one per robot: else a clear error."""
+    ok = isinstance(choice, np.ndarray) and choice.shape == shape and choice.dtype.kind in "iu"
+    if ok and choice.size and not (choice.min() >= -1 and choice.max() < n_tasks):
+        ok = False
+    if not ok:
+        got = (
+            f"{choice.dtype} {choice.shape}, values {choice.min()}..{choice.max()}"
+            if isinstance(choice, np.ndarray) and choice.size
+            else repr(choice)[:80]
+        )
+        raise PolicyLoadError(
+            f"policy {name!r} chose outside the contract (integers in -1..{n_tasks - 1} of "
+            f"shape {shape}): {got}; run 'swarm policy check {name}'"
+        )
+
+
+def check_state(name: str, call: str, state, shape: tuple[int, ...]) -> None:
+    if not (isinstance(state, np.ndarray) and state.shape == shape and state.dtype == np.float64):
+        got = f"{state.dtype} {state.shape}" if isinstance(state, np.ndarray) else repr(state)[:80]
+        raise PolicyLoadError(
+            f"policy {name!r}: {call} returned a state outside the contract (float64 of shape "
+            f"{shape}): {got}; run 'swarm policy check {name}'"
+        )
+
+
 def record(tick, arrived, n_tasks, work, stimulus, choice, feedback, state) -> TickRecord:
-    n = choice.shape[-1]
     return TickRecord(
         tick=tick,
         loads=work.loads[0],
@@ -256,6 +292,8 @@ def record(tick, arrived, n_tasks, work, stimulus, choice, feedback, state) -> T
         wasted=int(work.wasted[0]),
         stimulus=None if stimulus is None else stimulus[0],
         choice=choice[0],
-        feedback=np.full(n, -1) if feedback is None else feedback[0],
-        state=state[0].copy(),  # the chunk's state is updated in place
+        feedback=None
+        if feedback is None
+        else Feedback(feedback.performed[0], feedback.credited[0], feedback.reward[0]),
+        state=state[0].copy(),
     )

@@ -10,8 +10,8 @@ few hundred thousand cells, so that a tick's temporaries stay in cache; arrays
 are stored task-major (K, runs, N in memory) so the core's per-task slices are
 contiguous; big batches are split between worker processes (forked, results in
 shared memory; threads where forking is not safe, though the GIL costs them);
-a run that has cleared leaves the arrays (what its remaining ticks would still
-do to its state is replayed on the state alone); and :func:`simulate_many`
+a run that has cleared leaves the arrays (its final state is the one it
+cleared with); and :func:`simulate_many`
 steps compatible configurations as one batch. Every per-run number is a
 function of that run's coordinates alone, so none of this depends on the chunk
 size, the workers or the batching (tests/unit/test_sim_fast.py).
@@ -29,7 +29,6 @@ import numpy as np
 from orchestrator.config import RunConfig
 from orchestrator.sim.batch import Chunk, Runs, SimResult, TickRecord
 from orchestrator.sim.workers import Serial, can_fork, run_forked, shared_zeros
-from robot import policy as core
 
 CHUNK_CELLS = 160_000  # robots x tasks per chunk: the best of cache misses vs call overhead
 PARALLEL_CELLS = 1 << 18  # below this, a second worker costs more than it gains
@@ -141,7 +140,7 @@ def _loop(runs: Runs, rows, chunks: list[Chunk], pool, curves, on_tick, last_tic
                 if idle.sum() >= max(1, COMPACT_FRACTION * len(ch.rows)):
                     leaving |= idle
             if leaving.any():
-                ch.drop(leaving, tick)
+                ch.drop(leaving)
         chunks = [ch for ch in chunks if len(ch.rows)]
         if not chunks:
             break
@@ -150,9 +149,7 @@ def _loop(runs: Runs, rows, chunks: list[Chunk], pool, curves, on_tick, last_tic
 def _fork(runs: Runs, blocks: list[np.ndarray], per_chunk: int, curves) -> np.ndarray:
     """Step each block of rows in its own process; results land in shared memory.
 
-    A block whose runs have all cleared stops early; :func:`_result` replays what
-    the group's remaining ticks would still have done to those runs. Returns the
-    groups' last ticks.
+    A block whose runs have all cleared stops early. Returns the groups' last ticks.
     """
     last = shared_zeros((len(blocks), len(runs.cfgs)), dtype=np.int64)
     last[:] = -1
@@ -165,10 +162,8 @@ def _fork(runs: Runs, blocks: list[np.ndarray], per_chunk: int, curves) -> np.nd
 
 
 def _result(runs: Runs, g: int, curves: np.ndarray | None) -> SimResult:
-    """Configuration ``g``'s results, after replaying the ticks its cleared runs skipped."""
+    """Configuration ``g``'s results."""
     rows = slice(runs.offsets[g], runs.offsets[g + 1])
-    behind = np.flatnonzero(runs.saved_tick[rows] < runs.last_tick[g]) + runs.offsets[g]
-    _replay_idle_ticks(runs, behind, runs.last_tick[g])
     makespan = runs.makespan[rows]
     return SimResult(
         config=runs.cfgs[g],
@@ -182,25 +177,3 @@ def _result(runs: Runs, g: int, curves: np.ndarray | None) -> SimResult:
         curves=None if curves is None else curves[: runs.last_tick[g] + 1, rows],
         final_state=runs.final_state[rows],
     )
-
-
-def _replay_idle_ticks(runs: Runs, rows: np.ndarray, last_tick: int) -> None:
-    """What a cleared run's remaining ticks do to its state, without the rest of the tick.
-
-    With no load left a robot perceives 0 everywhere, so an RTM robot idles and
-    raises every threshold (eq. 3), and an LA robot is never rewarded (no change).
-    The same ``learn`` call as a full tick makes, so the same bits.
-    """
-    if runs.algorithm != "threshold" or not len(rows):
-        return
-    left = last_tick - runs.saved_tick[rows]
-    state = runs.final_state[rows]
-    idle = np.full(state.shape[:-1], -1)
-    for i in range(int(left.max())):
-        more = left > i
-        before = state[more]
-        after = core.learn(runs.policy, before, idle[more])
-        if np.array_equal(after, before):
-            break  # every threshold at theta_max: nothing changes any more
-        state[more] = after
-    runs.final_state[rows] = state

@@ -19,7 +19,7 @@ from environment.recorder import Recorder
 from orchestrator.config import RunConfig
 from orchestrator.provenance import versions
 from orchestrator.sim import SimResult, TickRecord, simulate
-from robot import policy as core
+from robot.policy import RobotKeys
 
 TICK_NS = 1_000_000
 
@@ -35,9 +35,10 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
         "host": socket.gethostname(),
         "started_ns": start_ns,
     }
-    keys = core.RobotKeys.make(cfg.seed, np.arange(cfg.robots), cfg.world.n_tasks)
-    before = {"state": core.initial_state(cfg.policy, keys), "feedback": None}
-    la = cfg.algorithm == "automata"
+    keys = RobotKeys.make(cfg.seed, np.arange(cfg.robots), cfg.world.n_tasks)
+    spec = cfg.policy
+    state0 = None if cfg.oracle else spec.policy.initial_state(spec.params, keys)
+    before = {"state": state0, "feedback": None}
     path.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(path, metadata=metadata) as log:
 
@@ -48,16 +49,20 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
                 if rec.stimulus is not None:
                     extra = {"feedback_tick": rec.tick - 1 if fb is not None else -1}
                     if fb is not None:
-                        extra["reward" if la else "performed"] = int(fb[i])
+                        extra.update(
+                            performed=int(fb.performed[i]),
+                            credited=int(fb.credited[i]),
+                            reward=int(fb.reward[i]),
+                        )
                     log.write(
                         records.robot_topic(i, "obs"),
                         records.obs(rec.tick, rec.stimulus[i], **extra),
                         log_time_ns=t_ns,
                     )
-                if cfg.algorithm != "oracle":
+                if not cfg.oracle:
                     log.write(
                         records.robot_topic(i, "state"),
-                        records.state(rec.tick, cfg.algorithm, before["state"][i]),
+                        records.state(rec.tick, spec.state_name, before["state"][i]),
                         log_time_ns=t_ns,
                     )
                 log.write(

@@ -15,7 +15,8 @@ def sim_summary(result: SimResult, optimum: SimResult) -> dict:
     best = float(np.mean(optimum.makespan))
     return {
         "algorithm": cfg.algorithm,
-        "selection": cfg.policy.selection,
+        "selection": cfg.policy.get("selection"),
+        "policy": cfg.policy.to_dict(),
         "robots": cfg.robots,
         "runs": cfg.runs,
         "tasks": cfg.world.n_tasks,

@@ -85,7 +85,13 @@ def test_malformed_messages_on_the_bus_are_rejected_and_logged(swarm, tmp_path):
         tick = status["tick"]
         key = wire.robot_key("bad", 1, "choice")
         good = dict(
-            v=1, tick=tick, robot=1, task=0, state=[1.0] * 4, obs_delay_ms=0.0, choice_delay_ms=0.0
+            v=wire.VERSION,
+            tick=tick,
+            robot=1,
+            task=0,
+            state=[1.0] * 4,
+            obs_delay_ms=0.0,
+            choice_delay_ms=0.0,
         )
         bad = [
             b"\xc1\x00garbage",  # not msgpack

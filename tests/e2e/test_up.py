@@ -16,7 +16,6 @@ from environment.world import WorldParams
 from orchestrator.analysis.conformance import trace_differences
 from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
 from orchestrator.config import RunConfig
-from robot.policy import PolicyParams
 from tests.e2e.conftest import _descendants, live_worlds
 
 pytestmark = pytest.mark.slow
@@ -54,14 +53,8 @@ def decisions(log):
 
 
 def config(algorithm, selection, robots, seed, **world):
-    w = WorldParams(**world)
-    return RunConfig(
-        world=w,
-        policy=PolicyParams(algorithm=algorithm, selection=selection, n_tasks=w.n_tasks),
-        algorithm=algorithm,
-        robots=robots,
-        seed=seed,
-    )
+    rule = {"selection": selection} if selection else None
+    return RunConfig.of(algorithm, rule, world=WorldParams(**world), robots=robots, seed=seed)
 
 
 @pytest.mark.parametrize(
@@ -71,6 +64,12 @@ def config(algorithm, selection, robots, seed, **world):
         ("automata", "random", 0.05, "3"),
         ("threshold", "random", 0.2, None),
         ("automata", "max", 0.0, None),
+        ("fixed", "random", 0.2, "3"),
+        ("lrp", "max", 0.2, None),
+        ("lrep", "random", 0.05, "3"),
+        ("ant", None, 0.2, None),
+        ("ant", None, 0.005, "3"),
+        ("proportional", None, 0.2, "3"),
     ],
 )
 def test_lockstep_without_faults_equals_the_simulator(
@@ -81,8 +80,7 @@ def test_lockstep_without_faults_equals_the_simulator(
         "6",
         "--algorithm",
         algorithm,
-        "--selection",
-        selection,
+        *(["--selection", selection] if selection else []),
         "--noise",
         str(noise),
         "--loads",

@@ -12,8 +12,9 @@ import pytest
 
 from environment import bus
 from environment import protocol as wire
-from robot import policy as core
-from robot.policy import PolicyParams
+from orchestrator.config import RunConfig
+from robot.policy import Feedback, RobotKeys
+from robot.registry import PolicySpec
 
 RUN = "node-test"
 
@@ -65,12 +66,7 @@ def next_message(inbox, kind: str, timeout_s: float = 20.0):
     raise AssertionError(f"no {kind} message within {timeout_s} s")
 
 
-CONFIG = {
-    "policy": {"algorithm": "threshold", "selection": "max", "n_tasks": 4},
-    "algorithm": "threshold",
-    "seed": 42,
-    "faults": {"loss": 0.0},
-}
+CONFIG = {**RunConfig.of("threshold", seed=42).to_dict(), "faults": {"loss": 0.0}}
 
 
 def test_a_robot_joins_decides_with_the_core_and_stops(hub):
@@ -79,23 +75,25 @@ def test_a_robot_joins_decides_with_the_core_and_stops(hub):
     robot, hello = next_message(inbox, "hello")
     assert robot == 3 and hello.pid == proc.pid
     session.put(wire.to_robot_key(RUN, 3, "welcome"), wire.Welcome(3, -1, CONFIG).encode())
-    params = PolicyParams(**CONFIG["policy"])
-    keys = core.RobotKeys.make(42, np.array([3]), 4)
-    state = core.initial_state(params, keys)
+    spec = PolicySpec.from_dict(CONFIG["policy"])
+    policy, params = spec.policy, spec.params
+    keys = RobotKeys.make(42, np.array([3]), 4)
+    state = policy.initial_state(params, keys)
     loads = [[50.0, 10.0, 0.0, 80.0], [49.0, 10.0, 0.0, 79.0]]
     expected = -1
     for tick, row in enumerate(loads):
-        feedback = (-1, -1, 0) if tick == 0 else (0, expected, 0)
+        feedback = (-1, -1, 0, -1) if tick == 0 else (0, expected, 0, expected)
         session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(tick, 3, row, *feedback).encode())
         if tick:
-            state = core.learn(params, state, np.array([expected]))
-        expected = int(core.choose_task(params, state, np.array([row]), keys, tick)[0])
+            fb = Feedback.of([expected], [expected], [0])
+            state = policy.learn(params, state, fb)
+        expected = int(policy.choose_task(params, state, np.array([row]), keys, tick)[0])
         _, choice = next_message(inbox, "choice")
         assert (choice.tick, choice.robot, choice.task) == (tick, 3, expected)
         assert choice.state == state[0].tolist()
     # a malformed observation is ignored, and the robot goes on
     session.put(wire.to_robot_key(RUN, 3, "obs"), b"\x93garbage")
-    session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(2, 3, loads[1], -1, -1, 0).encode())
+    session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(2, 3, loads[1], -1, -1, 0, -1).encode())
     assert next_message(inbox, "choice")[1].tick == 2
     session.put(wire.to_robot_key(RUN, 3, "control"), wire.Control("stop", "test").encode())
     assert proc.wait(10) == 0

@@ -18,7 +18,6 @@ from orchestrator.config import RunConfig
 from orchestrator.sim import simulate
 from orchestrator.sim.log import write_sim_log
 from orchestrator.stats import contrast, proportion, welch
-from robot.policy import PolicyParams
 
 
 def config(
@@ -32,8 +31,8 @@ def config(
     **world,
 ) -> RunConfig:
     w = WorldParams(loads=loads, max_ticks=max_ticks, **world)
-    p = PolicyParams(algorithm=algorithm, selection=selection, n_tasks=len(loads))
-    return RunConfig(world=w, policy=p, algorithm=algorithm, robots=robots, seed=seed)
+    rule = {"selection": selection} if selection else None
+    return RunConfig.of(algorithm, rule, world=w, robots=robots, seed=seed)
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +130,7 @@ def test_final_policy_is_the_last_logged_state(known):
     assert pol["preferred"] == {str(i): int(np.argmin(theta[i])) for i in range(cfg.robots)}
     assert sum(pol["specialists"]) == cfg.robots
     # the state decided with at the last tick: one learning step (sigma) from the final state
-    assert np.abs(theta - result.final_state[0]).max() <= cfg.policy.sigma + 1e-9
+    assert np.abs(theta - result.final_state[0]).max() <= cfg.policy.params.sigma + 1e-9
 
 
 def test_a_torn_log_is_analysed_with_a_warning_and_recovers(tmp_path):

@@ -1,4 +1,4 @@
-"""The policies: eqs. 1-3 and 5-9 with both selection rules, as docs/model.md reads them."""
+"""The paper's policies: eqs. 1-3 and 5-9 with both selection rules, as docs/model.md reads them."""
 
 import numpy as np
 from hypothesis import given, settings
@@ -6,8 +6,9 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from robot import automata, threshold
-from robot import policy as core
-from robot.policy import PolicyParams, RobotKeys
+from robot import selection as core
+from robot.policy import Feedback, RobotKeys
+from robot.registry import REGISTRY, PolicySpec
 
 K = 4
 finite = st.floats(0.0, 1e4, allow_nan=False)
@@ -103,31 +104,40 @@ def test_random_rule_samples_by_inversion_with_leftover_idle():
     )
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(
     seed=st.integers(0, 2**63 - 1),
-    algorithm=st.sampled_from(["threshold", "automata", "fixed"]),
+    algorithm=st.sampled_from(REGISTRY.names()),
     selection=st.sampled_from(["max", "random"]),
     robot=st.integers(0, 7),
     run=st.integers(0, 2),
     tick=st.integers(0, 1000),
 )
 def test_one_robot_call_equals_its_row_of_the_batch(seed, algorithm, selection, robot, run, tick):
-    params = PolicyParams(algorithm=algorithm, selection=selection)
+    spec = PolicySpec.make(algorithm, {"selection": selection} if RULED(algorithm) else None)
+    pol, params = spec.policy, spec.params
     batch_keys = RobotKeys.make(seed, np.arange(8), K, run=np.arange(3))
     one_keys = RobotKeys.make(seed, np.array([robot]), K, run=run)
-    batch_state = core.initial_state(params, batch_keys)
-    one_state = core.initial_state(params, one_keys)
+    batch_state = pol.initial_state(params, batch_keys)
+    one_state = pol.initial_state(params, one_keys)
     np.testing.assert_array_equal(one_state[0], batch_state[run, robot])
     rng = np.random.default_rng(seed % 1000)
-    stimulus = rng.uniform(0, 200, size=(3, 8, K)) * (rng.uniform(size=(3, 8, K)) > 0.2)
-    batch_choice = core.choose_task(params, batch_state, stimulus, batch_keys, tick)
-    one_choice = core.choose_task(params, one_state, stimulus[run, robot][None], one_keys, tick)
-    assert one_choice[0] == batch_choice[run, robot]
-    reward = (rng.uniform(size=(3, 8)) > 0.5).astype(np.int8)
-    batch_next = core.learn(params, batch_state, batch_choice, reward)
-    one_next = core.learn(params, one_state, one_choice, reward[run, robot][None])
-    np.testing.assert_array_equal(one_next[0], batch_next[run, robot])
+    for t in range(tick, tick + 3):
+        stimulus = rng.uniform(0, 200, size=(3, 8, K)) * (rng.uniform(size=(3, 8, K)) > 0.2)
+        batch_choice = pol.choose_task(params, batch_state, stimulus, batch_keys, t)
+        one_choice = pol.choose_task(params, one_state, stimulus[run, robot][None], one_keys, t)
+        assert one_choice[0] == batch_choice[run, robot]
+        reward = (rng.uniform(size=(3, 8)) > 0.5).astype(np.int8) * (batch_choice >= 0)
+        performed = np.where(rng.uniform(size=(3, 8)) > 0.3, batch_choice, -1)
+        batch_fb = Feedback(performed, batch_choice, reward)
+        one_fb = Feedback(*(x[run, robot][None] for x in (performed, batch_choice, reward)))
+        batch_state = pol.learn(params, batch_state, batch_fb)
+        one_state = pol.learn(params, one_state, one_fb)
+        np.testing.assert_array_equal(one_state[0], batch_state[run, robot])
+
+
+def RULED(name: str) -> bool:
+    return "selection" in {f for f in REGISTRY.get(name).params.__dataclass_fields__}
 
 
 @settings(max_examples=60, deadline=None)

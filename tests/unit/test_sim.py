@@ -10,17 +10,12 @@ from hypothesis import strategies as st
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
 from orchestrator.sim import simulate
-from robot.policy import PolicyParams
 
 
 def config(algorithm="threshold", selection="max", **kw):
     world = kw.pop("world", WorldParams())
-    policy = PolicyParams(
-        algorithm="threshold" if algorithm == "oracle" else algorithm,
-        selection=selection,
-        n_tasks=world.n_tasks,
-    )
-    return RunConfig(world=world, policy=policy, algorithm=algorithm, **kw)
+    rule = {"selection": selection} if selection else None
+    return RunConfig.of(algorithm, rule, world=world, **kw)
 
 
 cases = st.tuples(
@@ -101,5 +96,5 @@ def test_a_run_that_cannot_clear_says_so():
     "kwargs", [dict(robots=0), dict(runs=0), dict(seed=-1), dict(algorithm="nope")]
 )
 def test_bad_run_config_is_refused(kwargs):
-    with pytest.raises(ValueError):  # ConfigError and PolicyConfigError are both ValueErrors
+    with pytest.raises((ValueError, LookupError)):  # config errors; an unknown policy
         config(**kwargs)

@@ -21,13 +21,15 @@ from environment.world import WorldParams
 from orchestrator.config import RunConfig
 from orchestrator.sim import simulate, simulate_many, task_major
 from robot import automata, threshold
-from robot import policy as core
-from robot.policy import PolicyParams, RobotKeys
+from robot.policy import Feedback, RobotKeys
+from robot.registry import PolicySpec
 
 
 def reference(cfg: RunConfig, on_tick=None):
-    """The plain loop: (curves, final_state, stats, cleared, makespan, decisions, records)."""
-    params, pol = cfg.world, cfg.policy
+    """The plain loop: (curves, final_state, stats, cleared, makespan, decisions, records).
+
+    A run's final state is its state when it cleared (or at max_ticks)."""
+    params, pol, pp = cfg.world, cfg.policy.policy, cfg.policy.params
     R, N, K = cfg.runs, cfg.robots, params.n_tasks
     rates = cfg.rates()
     runs, ids, tasks = np.arange(R), np.arange(N), np.arange(K)
@@ -36,7 +38,8 @@ def reference(cfg: RunConfig, on_tick=None):
         cfg.seed, runs[:, None, None], Purpose.NOISE, robot=ids[:, None], task=tasks
     )
     arrival_key = streams.stream_key(cfg.seed, runs[:, None], Purpose.ARRIVAL, task=tasks)
-    state = core.initial_state(pol, keys)
+    state = np.zeros((R, N, K)) if cfg.oracle else pol.initial_state(pp, keys)
+    final = state.copy()
     loads = np.tile(np.asarray(params.loads, dtype=np.int64), (R, 1))
     done_runs = np.zeros(R, dtype=bool)
     makespan = np.full(R, params.max_ticks)
@@ -46,19 +49,15 @@ def reference(cfg: RunConfig, on_tick=None):
     oracle_rates = rates if rates is not None else np.ones((N, K), dtype=np.int64)
     for tick in range(params.max_ticks):
         loads = loads + world.arrivals(params, arrival_key, tick)
-        if cfg.algorithm == "oracle":
+        if cfg.oracle:
             stimulus, choice = None, oracle.assign(loads, oracle_rates)
         else:
             stimulus = world.observe(loads, params.noise, noise_key, tick)
-            choice = core.choose_task(pol, state, stimulus, keys, tick)
+            choice = pol.choose_task(pp, state, stimulus, keys, tick)
         work = world.apply_work(loads, choice, rates)
-        feedback = None
-        if cfg.algorithm == "threshold":
-            feedback = work.performed
-            state = core.learn(pol, state, feedback)
-        elif cfg.algorithm == "automata":
-            feedback = world.rewards(stimulus, choice, work.robots_on)
-            state = core.learn(pol, state, choice, feedback)
+        if not cfg.oracle:
+            reward = world.rewards(stimulus, choice, work.robots_on)
+            state = pol.learn(pp, state, Feedback(work.performed, choice, reward))
         active = ~done_runs
         busy = (choice >= 0).sum(axis=-1)
         switched = (choice >= 0) & (last_task >= 0) & (choice != last_task)
@@ -73,10 +72,13 @@ def reference(cfg: RunConfig, on_tick=None):
         )
         cleared = world.is_cleared(params, loads, tick) & active
         makespan[cleared] = tick + 1
+        final[cleared | (~done_runs & (tick + 1 == params.max_ticks))] = state[
+            cleared | (~done_runs & (tick + 1 == params.max_ticks))
+        ]
         done_runs |= cleared
         if done_runs.all():
             break
-    return np.stack(curves), state, stats, done_runs, makespan, decisions, records
+    return np.stack(curves), final, stats, done_runs, makespan, decisions, records
 
 
 def assert_same(result, ref):
@@ -103,19 +105,14 @@ def config(
         arrival_decay=0.5,
         max_ticks=max_ticks,
     )
-    policy = PolicyParams(
-        algorithm="threshold" if algorithm == "oracle" else algorithm,
-        selection=selection,
-        n_tasks=world_params.n_tasks,
-    )
-    return RunConfig(
-        world=world_params, policy=policy, algorithm=algorithm, robots=robots, runs=runs, seed=seed
-    )
+    rule = {"selection": selection} if algorithm in RULED else None
+    return RunConfig.of(algorithm, rule, world=world_params, robots=robots, runs=runs, seed=seed)
 
 
+RULED = ("threshold", "automata", "fixed", "lrp", "lrep")  # the policies with a selection rule
 configs = st.builds(
     config,
-    algorithm=st.sampled_from(["threshold", "automata", "fixed", "oracle"]),
+    algorithm=st.sampled_from([*RULED, "ant", "proportional", "oracle"]),
     selection=st.sampled_from(["max", "random"]),
     noise=st.sampled_from([0.0, 0.005, 0.2, 2.0]),
     dynamic=st.booleans(),
@@ -140,7 +137,7 @@ def test_the_fast_simulator_is_the_plain_loop(cfg, chunk_runs, workers):
 
 
 def test_threshold_random_tail_with_early_clears_and_a_cut_off():
-    """Runs clear hundreds of ticks apart, and some never do: the dropped runs' replay."""
+    """Runs clear hundreds of ticks apart, and some never do: dropped runs keep their end."""
     cfg = config("threshold", "random", 0.05, False, 30, 12, 7, 900, loads=(100, 200, 300, 400))
     ref = reference(cfg)
     assert ref[3].any() and not ref[3].all()  # some clear, some hit max_ticks
@@ -182,10 +179,11 @@ def test_many_configurations_in_one_batch_are_each_alone(cfgs, chunk_runs, worke
         assert_same(result, reference(cfg))
 
 
-@pytest.mark.parametrize("algorithm", ["threshold", "automata"])
+@pytest.mark.parametrize("algorithm", [*RULED, "ant", "proportional"])
 @pytest.mark.parametrize("selection", ["max", "random"])
 def test_the_core_does_not_care_about_memory_layout(algorithm, selection):
-    params = PolicyParams(algorithm=algorithm, selection=selection)
+    spec = PolicySpec.make(algorithm, {"selection": selection} if algorithm in RULED else None)
+    pol, params = spec.policy, spec.params
     keys = RobotKeys.make(5, np.arange(50), 4, run=np.arange(3))
     noise_key = streams.stream_key(
         5,
@@ -195,21 +193,21 @@ def test_the_core_does_not_care_about_memory_layout(algorithm, selection):
         task=np.arange(4),
     )
     loads = np.array([[0, 3, 50, 7], [1, 1, 1, 1], [400, 0, 0, 2]])
-    state = core.initial_state(params, keys)
-    tm = RobotKeys(task_major(keys.init), keys.select, task_major(keys.tie_break))
+    state = pol.initial_state(params, keys)
+    tm = RobotKeys(keys.init, keys.select, task_major(keys.tie_break), keys.policy)
     tm_state = task_major(state)
     for tick in range(5):
         s = world.observe(loads, 0.3, noise_key, tick)
         tm_s = world.observe(loads, np.full(3, 0.3), task_major(noise_key), tick)
         np.testing.assert_array_equal(s, tm_s)
-        choice = core.choose_task(params, state, s, keys, tick)
-        np.testing.assert_array_equal(choice, core.choose_task(params, tm_state, tm_s, tm, tick))
+        choice = pol.choose_task(params, state, s, keys, tick)
+        np.testing.assert_array_equal(choice, pol.choose_task(params, tm_state, tm_s, tm, tick))
         work = world.apply_work(loads, choice, None)
         reward = world.rewards(s, choice, work.robots_on)
         np.testing.assert_array_equal(reward, world.rewards(tm_s, choice, work.robots_on))
-        task = work.performed if algorithm == "threshold" else choice
-        state = core.learn(params, state, task, reward)
-        tm_state = core.learn(params, tm_state, task, reward)
+        fb = Feedback(work.performed, choice, reward)
+        state = pol.learn(params, state, fb)
+        tm_state = pol.learn(params, tm_state, fb)
         np.testing.assert_array_equal(state, tm_state)
 
 

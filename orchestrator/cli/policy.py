@@ -1,0 +1,169 @@
+"""`swarm policy list|show|check`: the registered policies, one policy's contract, and its
+conformance check (``robot.conformance.check_policy``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from orchestrator.cli import options as o
+from robot.errors import PolicyConfigError, PolicyLoadError
+from robot.registry import REGISTRY, PolicySpec, parameter_types
+
+app = typer.Typer(
+    help="Task-selection policies: list them, show one, check one against the contract.",
+    no_args_is_help=True,
+)
+NameArg = Annotated[
+    str,
+    typer.Argument(help="A registered policy name, or package.module:Name.", show_default=False),
+]
+
+
+def _spec(name: str, param: list[str] | None, param_file: Path | None) -> PolicySpec:
+    try:
+        REGISTRY.get(name)
+    except PolicyLoadError as err:
+        raise typer.BadParameter(str(err), param_hint="'NAME'") from None
+    values = o.policy_values(param=param, param_file=param_file)
+    try:
+        return PolicySpec.make(name, values)
+    except PolicyConfigError as err:
+        raise typer.BadParameter(o.option_name(str(err))) from None
+
+
+def parameters(policy) -> list[dict]:
+    """Each parameter: name, type, default and help, as `show` and `--help` print them."""
+    types = parameter_types(policy.params)
+    defaults = policy.defaults()
+    return [
+        {
+            "name": f.name,
+            "type": types[f.name].__name__,
+            "default": getattr(defaults, f.name),
+            "help": f.metadata.get("help", ""),
+        }
+        for f in dataclasses.fields(policy.params)
+    ]
+
+
+def catalogue() -> str:
+    """The registered policies and their parameters, for the `sim`/`up` help."""
+    lines = ["Policies (--algorithm NAME; parameters --param NAME=VALUE, defaults shown):"]
+    for entry in REGISTRY.entries():
+        p = entry.policy
+        shown = ", ".join(f"{q['name']}={q['default']}" for q in parameters(p)) or "no parameters"
+        lines.append(f"{p.name}: {shown}.")
+    for name, why in REGISTRY.broken.items():
+        lines.append(f"{name}: cannot be loaded ({why}).")
+    lines.append("oracle: the central allocator (sim only). More: 'swarm policy show NAME'.")
+    return "\n\n".join(lines)
+
+
+@app.command("list")
+def list_policies(
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Every registered policy: built-in, from an installed package's entry point, or registered."""
+    rows = [
+        {"name": e.policy.name, "origin": e.origin, "summary": e.policy.summary}
+        for e in REGISTRY.entries()
+    ]
+    broken = [{"name": n, "error": why} for n, why in REGISTRY.broken.items()]
+    if json_out:
+        print(json.dumps({"policies": rows, "broken": broken}))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="registered policies", header_style="bold")
+    for col in ("name", "origin", "summary"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["name"], r["origin"], r["summary"])
+    for b in broken:
+        table.add_row(b["name"], "[red]cannot be loaded[/red]", b["error"])
+    Console().print(table)
+
+
+@app.command("show")
+def show(
+    name: NameArg,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """A policy's contract: where it comes from, its state, its parameters and their defaults."""
+    try:
+        entry = REGISTRY.entry(name)
+    except PolicyLoadError as err:
+        raise typer.BadParameter(str(err), param_hint="'NAME'") from None
+    p = entry.policy
+    info = {
+        "name": p.name,
+        "load_as": name,
+        "origin": entry.origin,
+        "summary": p.summary,
+        "source": p.source,
+        "contract": p.contract,
+        "state_name": p.state_name,
+        "prefers": p.prefers,
+        "parameters": parameters(p),
+    }
+    if json_out:
+        print(json.dumps(info))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    console.print(f"[bold]{p.name}[/bold]: {p.summary}")
+    for label, key in (("origin", "origin"), ("source", "source"), ("contract", "contract")):
+        console.print(f"  {label}: {info[key]}")
+    console.print(f"  state: '{p.state_name}', one value per task; preferred task: {p.prefers}")
+    table = Table(title="parameters (--param NAME=VALUE)", header_style="bold")
+    for col in ("name", "type", "default", "help"):
+        table.add_column(col)
+    for q in info["parameters"]:
+        table.add_row(q["name"], q["type"], repr(q["default"]), q["help"])
+    console.print(table if info["parameters"] else "  no parameters")
+
+
+@app.command("check")
+def check(
+    name: NameArg,
+    param: o.ParamOpt = None,
+    param_file: o.ParamFileOpt = None,
+    examples: Annotated[
+        int, typer.Option(min=1, help="Cases per check (Hypothesis searches, then shrinks).")
+    ] = 50,
+    long_ticks: Annotated[int, typer.Option(min=1, help="Ticks of the long random run.")] = 2000,
+    long_robots: Annotated[int, typer.Option(min=1, help="Robots of the long random run.")] = 500,
+    speed_robots: Annotated[
+        int, typer.Option(min=0, help="Robots of the speed figure (0: no speed figure).")
+    ] = 10_000,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """The conformance suite: contract, purity, one robot = its batch row, same seed same
+    trajectory, a long random run, and a speed figure. Exit code 1 if any check fails."""
+    from robot.conformance import check_policy
+
+    spec = _spec(name, param, param_file)
+    report = check_policy(
+        spec.policy,
+        spec.params,
+        examples=examples,
+        long_ticks=long_ticks,
+        long_robots=long_robots,
+        speed_robots=speed_robots,
+        reference=REGISTRY.get("threshold"),
+    )
+    if json_out:
+        outcomes = [dataclasses.asdict(x) for x in report.outcomes]
+        print(json.dumps({"policy": name, "ok": report.ok, "outcomes": outcomes}))
+    else:
+        print(report.text())
+    if not report.ok:
+        raise typer.Exit(1)
