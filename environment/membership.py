@@ -44,15 +44,17 @@ class Membership:
         self.remove(robot)
 
     def refuse(self, robot: int, detail: dict) -> str:
-        """``robot`` said it cannot run the run's policy (it leaves); returns its reason."""
+        """``robot`` says it cannot run the run's policy (and leaves); returns its reason."""
         why = str(detail.get("error", "no reason given"))[:500]
         self.refused[robot] = why
         return why
 
     def check_refusals(self) -> None:
-        """RobotRefused if a robot cannot run the policy: a run that waits for it cannot start."""
+        """RobotRefused once a robot that joined, said it cannot run the policy, has left: the
+        run is not the one asked for. A report alone is not believed (anyone may send one)."""
         for robot, why in self.refused.items():
-            raise RobotRefused(
-                f"robot {robot} cannot run the run's policy ({why}); install the policy's "
-                "package where that robot runs, or choose another --algorithm"
-            )
+            if robot in self.joined and robot not in self.members:
+                raise RobotRefused(
+                    f"robot {robot} cannot run the run's policy ({why}); install the policy's "
+                    "package where that robot runs, or choose another --algorithm"
+                )

@@ -132,6 +132,7 @@ class EnvironmentNode:
                 self._remove(robot)
                 self.counters.count("leaves", robot)
                 self._fault("leave", robot, reason="liveliness token gone")
+        self.membership.check_refusals()  # a robot that said it cannot run the policy, and left
 
     def _remove(self, robot: int) -> None:
         self.membership.remove(robot)
@@ -222,7 +223,6 @@ class EnvironmentNode:
         deadline = time.monotonic() + self.emu.join_timeout_s
         self.tally = Tally(-1, True, self.n_tasks)
         while len(self.membership) < self.expected:
-            self.membership.check_refusals()
             if time.monotonic() > deadline:
                 raise TimeoutError(
                     f"only {len(self.membership)} of {self.expected} robots joined within "

@@ -66,19 +66,20 @@ def _read(f) -> str:
 class Swarm:
     """Runs `swarm ...` in its own process group; kills whatever is left at teardown."""
 
-    def __init__(self, tmp_path: Path) -> None:
+    def __init__(self, tmp_path: Path, python: str = sys.executable) -> None:
         self.tmp_path = tmp_path
+        self.command = [python, *SWARM[1:]]  # another environment's python: its own packages
         self.procs: list[subprocess.Popen] = []
         self.seen: set[int] = set()
 
     def start(self, *args: str, netns: str | None = None) -> subprocess.Popen:
-        n = len(self.procs)
+        n = len(list(self.tmp_path.glob("swarm-*.out")))  # two Swarms may share tmp_path
         # files, not pipes: nothing blocks; closed in kill_all at teardown
         out = open(self.tmp_path / f"swarm-{n}.out", "w+")  # noqa: SIM115
         err = open(self.tmp_path / f"swarm-{n}.err", "w+")  # noqa: SIM115
         prefix = ["ip", "netns", "exec", netns] if netns else []  # a test host of our own
         proc = subprocess.Popen(
-            [*prefix, *SWARM, *args],
+            [*prefix, *self.command, *args],
             stdout=out,
             stderr=err,
             text=True,
