@@ -31,7 +31,6 @@ from environment.world import WorldParams  # noqa: E402
 from orchestrator import analysis  # noqa: E402
 from orchestrator.config import RunConfig  # noqa: E402
 from orchestrator.sim.log import write_sim_log  # noqa: E402
-from robot.policy import PolicyParams  # noqa: E402
 
 
 def make_log(path: Path, robots: int, min_messages: int) -> int:
@@ -41,8 +40,7 @@ def make_log(path: Path, robots: int, min_messages: int) -> int:
     world = WorldParams(
         loads=(unit, 2 * unit, 3 * unit, 4 * unit), noise=0.005, max_ticks=10 * ticks
     )
-    policy = PolicyParams(algorithm="threshold", selection="max", n_tasks=4)
-    cfg = RunConfig(world=world, policy=policy, algorithm="threshold", robots=robots, seed=1)
+    cfg = RunConfig.of("threshold", {"selection": "max"}, world=world, robots=robots, seed=1)
     result = write_sim_log(cfg, path)
     return int(result.makespan[0]) * (3 * robots + 1) + 1
 

@@ -4,7 +4,8 @@ Two figures (issue "simulator speed"):
 
 * throughput: robot-decisions per second of ``simulate()`` at 10,000 robots x 100
   runs for each algorithm x rule, with the default loads x1000 so no run clears
-  while it is measured (``--ticks`` ticks, default 20; setup included);
+  while it is measured (``--ticks`` ticks, default 20; setup included); the
+  policies beyond the paper too, where the tree has them (the policy contract);
 * the paper's grid: 2 algorithms x 2 rules x 4 noise levels (0, 0.005, 0.05, 0.2)
   x static and dynamic loads (arrivals lambda0 = 10 per task, alpha = 1, on the
   default loads) x 10 runs of 30 robots, wall time for all 32 configurations.
@@ -34,6 +35,7 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ALGORITHMS = ("threshold", "automata")
 RULES = ("max", "random")
+AFTER_THE_PAPER = (("lrp", "max"), ("lrep", "max"), ("ant", None), ("proportional", None))
 NOISE = (0.0, 0.005, 0.05, 0.2)
 LOADS = (100, 200, 300, 400)
 
@@ -43,11 +45,17 @@ def measure(robots: int, runs: int, ticks: int) -> dict:
     from environment.world import WorldParams
     from orchestrator import sim
     from orchestrator.config import RunConfig
-    from robot.policy import PolicyParams
+
+    contract = hasattr(RunConfig, "of")  # a tree with the policy contract
 
     def config(algorithm, rule, **kw):
         n_robots, n_runs = kw.pop("robots", 30), kw.pop("runs", 10)
         world = WorldParams(**kw)
+        if contract:
+            rule = {"selection": rule} if rule else None
+            return RunConfig.of(algorithm, rule, world=world, robots=n_robots, runs=n_runs)
+        from robot.policy import PolicyParams  # a tree from before it
+
         return RunConfig(
             world=world,
             policy=PolicyParams(algorithm=algorithm, selection=rule, n_tasks=world.n_tasks),
@@ -59,16 +67,14 @@ def measure(robots: int, runs: int, ticks: int) -> dict:
     out: dict = {"throughput": {}, "grid": {}}
     big_loads = tuple(1000 * x for x in LOADS)
     sim.simulate(config("threshold", "max", robots=robots, runs=2, loads=big_loads, max_ticks=2))
-    for algorithm in ALGORITHMS:
-        for rule in RULES:
-            cfg = config(
-                algorithm, rule, robots=robots, runs=runs, loads=big_loads, max_ticks=ticks
-            )
-            started = time.perf_counter()
-            result = sim.simulate(cfg)
-            elapsed = time.perf_counter() - started
-            assert not result.cleared.any(), "a run cleared: raise the loads"
-            out["throughput"][f"{algorithm} {rule}"] = result.decisions / elapsed
+    pairs = [(a, r) for a in ALGORITHMS for r in RULES]
+    for algorithm, rule in pairs + (list(AFTER_THE_PAPER) if contract else []):
+        cfg = config(algorithm, rule, robots=robots, runs=runs, loads=big_loads, max_ticks=ticks)
+        started = time.perf_counter()
+        result = sim.simulate(cfg)
+        elapsed = time.perf_counter() - started
+        assert not result.cleared.any(), "a run cleared: raise the loads"
+        out["throughput"][f"{algorithm} {rule or ''}".strip()] = result.decisions / elapsed
     grid = [
         config(algorithm, rule, noise=noise, loads=LOADS, arrivals=arrivals, arrival_decay=1.0)
         for algorithm in ALGORITHMS
@@ -113,7 +119,7 @@ def report(after: dict, before: dict | None, args, baseline: str) -> None:
     )
     print(f"  {'algorithm x rule':18s} {'before':>10s} {'after':>10s} {'speedup':>8s}")
     for key, rate in after["throughput"].items():
-        old = before["throughput"][key] if before else None
+        old = before["throughput"].get(key) if before else None
         cells = f"{old / 1e6:7.2f} M/s" if old else f"{'-':>10s}"
         gain = f"{rate / old:7.1f}x" if old else ""
         print(f"  {key:18s} {cells} {rate / 1e6:7.2f} M/s {gain}")

@@ -40,7 +40,6 @@ _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.-]{0,63}$")
 _FIELD = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")
 
 
-@dataclass(frozen=True)
 class Feedback:
     """What each robot learns from a closed tick, (..., N) each; every policy gets all three.
 
@@ -52,11 +51,20 @@ class Feedback:
       positive and the robots on it did not exceed that count (eq. 10), else 0.
 
     ``performed`` is ``credited`` or -1; ``reward`` is 0 where ``credited`` is -1.
+    The simulator may hand ``reward`` over as a function, computed (once) only if a
+    policy reads it; to the policy it is an array like the others.
     """
 
-    performed: np.ndarray
-    credited: np.ndarray
-    reward: np.ndarray
+    __slots__ = ("performed", "credited", "_reward")
+
+    def __init__(self, performed, credited, reward) -> None:
+        self.performed, self.credited, self._reward = performed, credited, reward
+
+    @property
+    def reward(self) -> np.ndarray:
+        if callable(self._reward):
+            self._reward = self._reward()
+        return self._reward
 
     @classmethod
     def of(cls, performed, credited, reward) -> Feedback:
@@ -65,6 +73,9 @@ class Feedback:
             np.asarray(credited, dtype=np.int64),
             np.asarray(reward, dtype=np.int8),
         )
+
+    def __repr__(self) -> str:
+        return f"Feedback(performed={self.performed!r}, credited={self.credited!r}, reward={self.reward!r})"
 
 
 @dataclass(frozen=True)

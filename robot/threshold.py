@@ -17,11 +17,15 @@ from robot.policy import Feedback, Policy, RobotKeys, check_selection
 from robot.selection import select
 
 SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
-SOURCE = (
+SOURCE_FIXED = (
     "E. Bonabeau, G. Theraulaz, J.-L. Deneubourg, 'Quantitative study of the fixed threshold "
-    "model for the regulation of division of labour in insect societies', Proc. R. Soc. B 263, "
-    "1996; with learning (eqs. 2-3): de Lope, Maravall, Quinonez, Robotics and Autonomous "
-    "Systems, 2013"
+    "model for the regulation of division of labour in insect societies', Proc. R. Soc. Lond. B "
+    "263, 1565-1569, 1996"
+)
+SOURCE = (
+    "G. Theraulaz, E. Bonabeau, J.-L. Deneubourg, 'Response threshold reinforcement and "
+    "division of labour in insect societies', Proc. R. Soc. Lond. B 265, 327-332, 1998; as used "
+    "by de Lope, Maravall, Quinonez, Robotics and Autonomous Systems, 2013 (eqs. 1-3)"
 )
 
 
@@ -145,5 +149,5 @@ FIXED = Policy(
     summary="fixed response thresholds that never learn (Bonabeau's model, a baseline)",
     state_name="thresholds",
     prefers="min",
-    source=SOURCE,
+    source=SOURCE_FIXED,
 )

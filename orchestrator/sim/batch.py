@@ -200,7 +200,10 @@ class Chunk:
             choice = pol.choose_task(params, self.state, stimulus, self.keys.robot, tick)
             check_choice(runs.spec.name, choice, self.state.shape[:-1], runs.K)
             work = world.apply_work(loads, choice, runs.rates)
-            reward = world.rewards(stimulus, choice, work.robots_on)
+
+            def reward(stimulus=stimulus, choice=choice, on=work.robots_on):
+                return world.rewards(stimulus, choice, on)  # only if the policy reads it
+
             feedback = Feedback(work.performed, choice, reward)
             state = pol.learn(params, self.state, feedback)
             if state is not self.state:

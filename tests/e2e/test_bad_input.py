@@ -38,7 +38,10 @@ from orchestrator.analysis.logread import iter_messages
         (["sim", "--algorithm", "no_such_mod:POLICY"], "install the package that provides it"),
         (["sim", "--algorithm", "robot.threshold:response"], "not a robot.policy.Policy"),
         (["sim", "--algorithm", "lrp", "--param", "learning_rate=2"], "--learning-rate must be"),
-        (["sim", "--algorithm", "ant", "--param", "leave=often"], "--param leave must be a number: 'often'"),
+        (
+            ["sim", "--algorithm", "ant", "--param", "leave=often"],
+            "--param leave must be a number: 'often'",
+        ),
         (["sim", "--algorithm", "ant", "--param", "leave=1.5"], "--param leave must be"),
         (["sim", "--param", "sigmaa=1"], "has no parameter 'sigmaa'"),
         (["sim", "--param", "sigma"], "NAME=VALUE"),

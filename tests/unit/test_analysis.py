@@ -191,6 +191,65 @@ def test_an_early_sim_log_with_nested_metadata_still_reads(tmp_path):
     assert m["source"] == "simulator" and m["cleared"] and m["idle_ticks"] == 1
 
 
+LEGACY_CONFIG = {  # a configuration as logs wrote it before the policy contract
+    "world": {"loads": [2, 1], "noise": 0.0, "arrivals": None, "arrival_decay": 1.0}
+    | {"max_ticks": 100},
+    "policy": {"algorithm": "automata", "selection": "max", "n_tasks": 2, "theta_min": 1.0}
+    | {"theta_max": 100.0, "steepness": 2.0, "sigma": 1.0, "learning_rate": 0.2},
+    "algorithm": "automata",
+    "robots": 2,
+    "runs": 1,
+    "seed": 4,
+    "work_rates": None,
+}
+
+
+@pytest.mark.parametrize("kind", ["probabilities", "thresholds"])
+def test_a_log_from_before_the_policy_contract_still_reads(tmp_path, kind):
+    path = tmp_path / "old.mcap"
+    cfg = dict(LEGACY_CONFIG)
+    if kind == "thresholds":
+        cfg["algorithm"] = "threshold"
+        cfg["policy"] = {**cfg["policy"], "algorithm": "threshold"}
+    with Recorder(path, metadata={"config": cfg, "source": "emulator"}) as log:
+        for robot, state in ((0, [0.9, 0.1]), (1, [0.2, 0.8])):
+            log.write(f"/robot/{robot}/state", {"tick": 0, kind: state}, log_time_ns=1)
+            log.write(
+                f"/robot/{robot}/obs",
+                {"tick": 0, "loads": [2.0, 1.0], "reward": None},
+                log_time_ns=1,
+            )
+            log.write(
+                f"/robot/{robot}/choice", {"tick": 0, "task": robot, "in_time": True}, log_time_ns=1
+            )
+        world = {"tick": 0, "loads": [1, 0], "arrivals": [0, 0], "work": [1, 1]}
+        log.write("/world", world | {"robots_on": [1, 1], "alive": 2}, log_time_ns=2)
+        world = {"tick": 1, "loads": [0, 0], "arrivals": [0, 0], "work": [1, 0]}
+        log.write("/world", world | {"robots_on": [1, 0], "alive": 2}, log_time_ns=3)
+    run = analysis.read_run(path)
+    assert run.config.policy.name == cfg["algorithm"]
+    m = analysis.run_measures(run)
+    assert m["cleared"] and m["makespan"] == 2 and m["selection"] == "max"
+    pol = m["policy"]
+    assert pol["kind"] == kind and pol["prefers"] == ("max" if kind == "probabilities" else "min")
+    want = {"0": 0, "1": 1} if kind == "probabilities" else {"0": 1, "1": 0}
+    assert pol["preferred"] == want and pol["specialists"] == [1, 1]
+
+
+def test_a_new_policy_state_is_summarised_under_its_own_name(tmp_path):
+    path = tmp_path / "ant.mcap"
+    write_sim_log(config("ant", None, robots=6, loads=(10, 5, 8, 3)), path)
+    pol = analysis.run_measures(analysis.read_run(path))["policy"]
+    assert pol["kind"] == "commitment" and pol["robots"] == 6
+    assert sum(pol["specialists"]) == 6
+    path = tmp_path / "proportional.mcap"
+    write_sim_log(config("proportional", None, robots=6, loads=(10, 5, 8, 3)), path)
+    pol = analysis.run_measures(analysis.read_run(path))["policy"]
+    assert pol["kind"] == "state" and pol["prefers"] == "none" and "specialists" not in pol
+    obs = [m.data for m in iter_messages(path) if m.topic == "/robot/0/obs"]
+    assert {"performed", "credited", "reward"} <= set(obs[1]) and obs[0]["feedback_tick"] == -1
+
+
 # --- the emulator's extra measures, on hand-made messages -------------------------------------
 
 
