@@ -1,1 +1,7 @@
-"""The robots: task-selection policies (pure numpy) and the thin Zenoh node that runs one."""
+"""The robots: the policy contract and its policies (pure numpy), where policies are found,
+their conformance suite, and the thin Zenoh node that runs one.
+
+The pure core (policy, selection, threshold, automata, ant, testbed) imports numpy and
+environment.streams only; node imports the wire (environment.protocol, bus) and never
+the orchestrator.
+"""

@@ -170,23 +170,13 @@ class RobotNode:
         if obs.tick <= self.last_tick:
             return  # older than what this robot already answered (reordered by delays)
         self.last_tick = obs.tick
-        policy, n_tasks = self.spec.policy, self.state.shape[-1]
-        if obs.feedback_tick > self.last_feedback_tick and self._feedback_ok(obs, n_tasks):
-            self.last_feedback_tick = obs.feedback_tick
-            fb = Feedback(
-                np.array([obs.feedback_performed]),
-                np.array([obs.feedback_task]),
-                np.array([obs.feedback_reward], dtype=np.int8),
-            )
-            self.state = policy.learn(self.params, self.state, fb)
-        if len(obs.loads) != n_tasks:
-            print(
-                f"robot {self.robot}: ignored an observation of {len(obs.loads)} tasks",
-                file=sys.stderr,
-            )
+        try:
+            task = self._decide(obs)
+        except Exception as err:  # the policy's own code: whatever it raises, leave cleanly
+            self._refuse(self.spec.to_dict(), err)
             return
-        stimulus = np.asarray(obs.loads, dtype=np.float64)[None, :]
-        task = int(policy.choose_task(self.params, self.state, stimulus, self.keys, obs.tick)[0])
+        if task is None:
+            return
         state = self.state[0].tolist()
         if self.faults.lose_choice(obs.tick):
             self._report(
@@ -200,6 +190,23 @@ class RobotNode:
             self._hold(delay, "choice", choice)
         else:
             self.pub_choice.put(choice.encode())
+
+    def _decide(self, obs: wire.Obs) -> int | None:
+        """Learn from the feedback the observation carries, then choose (None: a bad obs)."""
+        policy, n_tasks = self.spec.policy, self.state.shape[-1]
+        if obs.feedback_tick > self.last_feedback_tick and self._feedback_ok(obs, n_tasks):
+            self.last_feedback_tick = obs.feedback_tick
+            fb = Feedback(
+                np.array([obs.feedback_performed]),
+                np.array([obs.feedback_task]),
+                np.array([obs.feedback_reward], dtype=np.int8),
+            )
+            self.state = policy.learn(self.params, self.state, fb)
+        if len(obs.loads) != n_tasks:
+            print(f"robot {self.robot}: ignored an obs of {len(obs.loads)} tasks", file=sys.stderr)
+            return None
+        stimulus = np.asarray(obs.loads, dtype=np.float64)[None, :]
+        return int(policy.choose_task(self.params, self.state, stimulus, self.keys, obs.tick)[0])
 
     def _feedback_ok(self, obs: wire.Obs, n_tasks: int) -> bool:
         ok = -1 <= obs.feedback_task < n_tasks and obs.feedback_reward in (0, 1)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orchestrator.experiments.paper import NAMES, Outcome, Setting
+from orchestrator.experiments.paper import ALGORITHMS, NAMES, Outcome, Setting
 from orchestrator.stats import contrast, proportion
 
 CLAIMS = {
@@ -327,5 +327,6 @@ def _word(c: dict, positive: str, negative: str) -> str:
 
 
 def evaluate(outcomes: Sequence[Outcome], max_ticks: int) -> list[Claim]:
-    by = {o.setting: o for o in outcomes}
+    """The paper's claims, on the paper's policies only (others run beside them: results.csv)."""
+    by = {o.setting: o for o in outcomes if o.setting.algorithm in ALGORITHMS}
     return [noise_on_rtm(by), la_vs_rtm(by), max_vs_random(by), dynamic_clears(by, max_ticks)]

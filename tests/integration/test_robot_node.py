@@ -118,3 +118,31 @@ def test_a_robot_exits_cleanly_on_sigterm(hub):
     next_message(inbox, "hello")
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(10) == 0
+
+
+@pytest.mark.parametrize(
+    "policy,needle",
+    [
+        ({"name": "not_installed_mod:POLICY", "params": {}}, "cannot import 'not_installed_mod'"),
+        ({"name": "lrp", "params": {"learning_rate": 7}}, "'learning_rate' must be in (0, 1)"),
+        ({"name": "lrp"}, None),  # no params: the defaults; this one runs
+        ("threshold", "a policy needs a name and parameters"),
+    ],
+)
+def test_a_robot_that_cannot_run_the_policy_says_so_and_leaves(hub, policy, needle):
+    session, inbox, spawn = hub
+    proc = spawn(4)
+    next_message(inbox, "hello")
+    config = {**CONFIG, "policy": policy}
+    session.put(wire.to_robot_key(RUN, 4, "welcome"), wire.Welcome(4, -1, config).encode())
+    if needle is None:
+        obs = wire.Obs(0, 4, [1.0, 2.0, 3.0, 4.0], -1, -1, 0, -1)
+        session.put(wire.to_robot_key(RUN, 4, "obs"), obs.encode())
+        assert next_message(inbox, "choice")[1].state == [0.25] * 4
+        session.put(wire.to_robot_key(RUN, 4, "control"), wire.Control("stop", "t").encode())
+        assert proc.wait(10) == 0
+        return
+    _, report = next_message(inbox, "report")
+    assert report.fault == "policy" and needle in report.detail["error"]
+    assert proc.wait(10) == 5
+    assert "robot 4: cannot run policy" in proc.stderr.read()

@@ -35,7 +35,10 @@ PURE_CORE = (
     "environment.records",
     "robot.threshold",
     "robot.automata",
+    "robot.ant",
     "robot.policy",
+    "robot.selection",
+    "robot.testbed",
 )
 IMPURE = ("zenoh", "msgpack", "mcap", "typer", "rich", "matplotlib", "orjson", "socket", "time")
 MAX_LINES = 400
