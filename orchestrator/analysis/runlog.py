@@ -54,7 +54,8 @@ def run_metadata(path: str | os.PathLike) -> tuple[dict, RunConfig]:
             "pass a log written by `swarm up` or `swarm sim --out`"
         )
     try:
-        return meta, RunConfig.from_dict(meta["config"])
+        # a policy not installed here (a plug-in's log read elsewhere) is kept by name
+        return meta, RunConfig.from_dict(meta["config"], strict=False)
     except (TypeError, ValueError, KeyError) as err:
         raise LogError(f"{os.fspath(path)}: its run configuration is unreadable: {err}") from None
 

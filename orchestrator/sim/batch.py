@@ -115,6 +115,11 @@ class Runs:
         first = cfgs[0]
         self.cfgs, self.spec, self.algorithm = list(cfgs), first.policy, first.algorithm
         self.policy, self.params = self.spec.policy, self.spec.params
+        if self.policy is None and self.algorithm != ORACLE:  # a log's policy, not installed here
+            raise PolicyLoadError(
+                f"policy {self.spec.name!r} cannot be loaded here: install the package that "
+                "provides it to simulate it"
+            )
         self.N, self.K = first.robots, first.world.n_tasks
         self.rates = first.rates()
         self.oracle_rates = (

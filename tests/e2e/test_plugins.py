@@ -98,7 +98,7 @@ def _trace_differences(python: Path, log: Path, args: list[str]) -> list[str]:
     return json.loads(done.stdout)
 
 
-def test_swarm_up_robots_load_the_plugin_and_equal_the_simulator(plugged, venv, tmp_path):
+def test_swarm_up_robots_load_the_plugin_and_equal_the_simulator(plugged, swarm, venv, tmp_path):
     summary = plugged.up_json(
         "--algorithm", "egreedy", "--param", "epsilon=0.2", *MODEL, "--lockstep", "--run-id", "eg"
     )
@@ -112,6 +112,10 @@ def test_swarm_up_robots_load_the_plugin_and_equal_the_simulator(plugged, venv, 
     assert states and all(len(s["estimates"]) == 4 for s in states)
     assert _trace_differences(venv, log, MODEL) == []
     assert not plugged.leftovers()
+    # its log is analysed where the plug-in is not installed, the policy kept by name
+    measured = json.loads(swarm.run("analyze", str(log), "--json").stdout)["runs"][0]
+    assert measured["algorithm"] == "egreedy" and measured["cleared"]
+    assert measured["policy"]["kind"] == "estimates" and measured["policy"]["robots"] == 6
 
 
 def test_a_policy_by_path_runs_in_sim_and_in_every_robot(swarm, tmp_path, monkeypatch):

@@ -205,3 +205,14 @@ def test_feedback_from_the_environment_keeps_the_contract():
     got = feedback.after_work(4, ids, choice, counted, sent, work, 2)
     # (tick, credited, reward, performed): 2 robots on task 0 (s = 5 and s = 1)
     assert got == {0: (4, 0, 1, 0), 1: (4, 0, 0, 0), 2: (4, -1, 0, -1)}
+
+
+def test_a_policy_not_installed_is_analysed_but_not_simulated():
+    from orchestrator.sim import simulate
+
+    data = RunConfig.of("threshold", robots=3).to_dict()
+    data["policy"], data["algorithm"] = {"name": "gone:POLICY", "params": {}}, "gone:POLICY"
+    cfg = RunConfig.from_dict(data, strict=False)
+    assert simulate(cfg.with_(algorithm="oracle")).cleared.all()  # the optimum still is
+    with pytest.raises(PolicyLoadError, match="'gone:POLICY' cannot be loaded here"):
+        simulate(cfg)
