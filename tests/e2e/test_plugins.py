@@ -13,6 +13,7 @@ is installed, with pip, offline (--no-deps --no-index --no-build-isolation).
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -44,8 +45,9 @@ def venv(tmp_path_factory) -> Path:
     ).stdout.strip()
     parent = sysconfig.get_paths()["purelib"]  # swarm (editable) and its dependencies
     Path(site, "_swarm_parent.pth").write_text(f"import site; site.addsitedir({parent!r})\n")
+    source = shutil.copytree(PLUGIN, root / "src")  # the build leaves its files there, not here
     pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q"]
-    flags = ["--no-deps", "--no-index", "--no-build-isolation", str(PLUGIN)]
+    flags = ["--no-deps", "--no-index", "--no-build-isolation", str(source)]
     done = subprocess.run([*pip, *flags], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     return python
