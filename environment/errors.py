@@ -19,3 +19,7 @@ class BusError(EnvironmentError_):
 class PkiError(EnvironmentError_):
     """Certificates or keys of a secure run are missing, unreadable or do not match; the
     message names the file and how to make it."""
+
+
+class RobotRefused(EnvironmentError_):
+    """A robot cannot run the run's policy (it said so, and left); the message says which."""

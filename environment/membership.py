@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from environment.errors import RobotRefused
+
 JOINED, AGAIN = "joined", "again"  # admit(): a new member; the member itself, saying hello again
 
 
@@ -20,6 +22,7 @@ class Membership:
         self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
         self.killed: set[int] = set()  # crashed by injection: never admitted again
         self.tokens: set[int] = set()  # ids whose liveliness token is alive
+        self.refused: dict[int, str] = {}  # robots that cannot run the run's policy: id -> why
 
     def __contains__(self, robot: int) -> bool:
         return robot in self.members
@@ -78,3 +81,19 @@ class Membership:
     def kill(self, robot: int) -> None:
         self.killed.add(robot)
         self.remove(robot)
+
+    def refuse(self, robot: int, detail: dict) -> str:
+        """``robot`` says it cannot run the run's policy (and leaves); returns its reason."""
+        why = str(detail.get("error", "no reason given"))[:500]
+        self.refused[robot] = why
+        return why
+
+    def check_refusals(self) -> None:
+        """RobotRefused once a robot that joined, said it cannot run the policy, has left: the
+        run is not the one asked for. A report alone is not believed (anyone may send one)."""
+        for robot, why in self.refused.items():
+            if robot in self.joined and robot not in self.members:
+                raise RobotRefused(
+                    f"robot {robot} cannot run the run's policy ({why}); install the policy's "
+                    "package where that robot runs, or choose another --algorithm"
+                )

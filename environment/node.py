@@ -11,7 +11,6 @@ Nothing here decides for a robot; nothing here imports the robot package.
 
 from __future__ import annotations
 
-import collections
 import json
 import signal
 import time
@@ -29,6 +28,7 @@ from environment.membership import AGAIN, JOINED, Membership
 from environment.recorder import Recorder
 from environment.streams import Purpose
 from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
+from environment.tokens import Tokens
 from environment.world import WorldParams
 
 
@@ -39,7 +39,7 @@ class EnvironmentNode:
         self.session, self.run_id, self.config, self.emu = session, run_id, config, emu
         self.signer = signer  # a secure run: the environment's credentials sign the log
         self.world = WorldParams(**config["world"])
-        self.algorithm = config["algorithm"]
+        self.state_name = records.state_field(config)
         self.seed = int(config["seed"])
         self.expected = int(config["robots"])
         rows = config.get("work_rates")
@@ -52,23 +52,20 @@ class EnvironmentNode:
         tasks, robots = np.arange(self.n_tasks), np.arange(self.expected)[:, None]
         self.noise_keys = streams.stream_key(self.seed, 0, Purpose.NOISE, robot=robots, task=tasks)
         self.membership = Membership(self.expected)
-        self.feedback: dict[int, tuple[int, int, int]] = {}  # id -> (tick, task, reward)
+        self.feedback: dict[int, feedback.Feedback] = {}  # id -> (tick, credited, reward, perf.)
         self.sent = feedback.SentObservations()
         self.counters = Counters()
         self.door = Door(self.membership, self.counters, self.n_tasks)
         self.tick = -1
         self.tally = Tally(-1, True, self.n_tasks)  # before the first tick: nothing counts
         self.events: list = []  # choices accepted while the tick is open
-        self.liveliness: collections.deque = collections.deque()
         self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
         self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
         self.alarm = Alarm(session, self.wake_key)
-        self.journal = Journal(session, run_id, recorder, self.algorithm, self.n_tasks)
+        self.journal = Journal(session, run_id, recorder, self.state_name, self.n_tasks)
         self.robots_on = [0] * self.n_tasks
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
-        self.alive_sub = session.liveliness().declare_subscriber(
-            f"{wire.PREFIX}/{run_id}/alive/*", self._on_liveliness, history=True
-        )
+        self.tokens = Tokens(session, run_id, self.alarm.poke)
         self.pub_world = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "world"))
         self.obs_pubs: dict[int, zenoh.Publisher] = {}
 
@@ -99,25 +96,16 @@ class EnvironmentNode:
         }
         self.journal.status(body)
 
-    def _on_liveliness(self, sample) -> None:  # a Zenoh callback: queue it and wake the loop
-        self.liveliness.append(sample)
-        self.alarm.poke()
-
     # --- membership ---------------------------------------------------------------------------
 
     def _poll_liveliness(self) -> None:
-        while self.liveliness:
-            sample = self.liveliness.popleft()
-            try:
-                robot, _ = wire.parse_robot_key(str(sample.key_expr))
-            except wire.ProtocolError:
-                continue  # the environment's own token, or a stranger's
-            alive = sample.kind != zenoh.SampleKind.DELETE
+        for robot, alive in self.tokens.poll():
             self.membership.token(robot, alive)
             if not alive and robot in self.membership:
                 self._remove(robot)
                 self.counters.count("leaves", robot)
                 self._fault("leave", robot, reason="liveliness token gone")
+        self.membership.check_refusals()  # a robot that said it cannot run the policy, and left
 
     def _remove(self, robot: int) -> None:
         self.membership.remove(robot)
@@ -141,8 +129,8 @@ class EnvironmentNode:
     def _admit(self, robot: int, nonce: int, info: dict) -> tuple[str, str | None]:
         info = {**info, "joined_tick": self.tick + 1}
         outcome, reason = self.membership.admit(robot, nonce, info)
-        if outcome == "no_token":  # its token may have come in after the hello was taken
-            self._poll_liveliness()
+        if outcome == "no_token" and self.tokens.queued(robot):  # not polled yet: it holds one
+            self.membership.token(robot, alive=True)
             outcome, reason = self.membership.admit(robot, nonce, info)
         return outcome, reason
 
@@ -179,6 +167,9 @@ class EnvironmentNode:
                 self._fault("delay", robot, message=direction, decided_tick=msg.tick, delay_ms=ms)
 
     def _report(self, robot: int, msg: wire.Report) -> None:
+        if msg.fault == "policy":  # the robot cannot run the run's policy, and leaves
+            self._fault("policy", robot, error=self.membership.refuse(robot, msg.detail))
+            return
         what = msg.detail.get("message")
         if what is None:
             reason = "a loss report must say which message was lost (detail.message)"
@@ -215,9 +206,10 @@ class EnvironmentNode:
                     f"{self.emu.join_timeout_s:g} s: check that the robots can reach this "
                     f"environment (--connect), or lower --robots"
                 )
-            self._poll_liveliness()
+            # messages first, then tokens: a robot's last words come before its token's end
             for sample in self.inbox.take_queued([]):  # polled: see environment.alarm
                 self._handle(sample)
+            self._poll_liveliness()
             self._flush_log()
             self.status("waiting")
             time.sleep(0.01)
@@ -229,9 +221,9 @@ class EnvironmentNode:
         tick = self.tick
         self.tally = Tally(tick, self.emu.lockstep, self.n_tasks)
         self.events = []
-        self._poll_liveliness()
         for sample in self.inbox.take_queued([]):  # hellos and stragglers since the last tick
             self._handle(sample)
+        self._poll_liveliness()
         self._inject_crashes(tick)
         arrived = world.arrivals(self.world, self.arrival_key, tick)
         self.loads = self.loads + arrived
@@ -277,7 +269,7 @@ class EnvironmentNode:
         rates = None if self.rate_rows is None else self.rate_rows[ids % len(self.rate_rows)]
         work = world.apply_work(self.loads, choice, rates)
         self.feedback = feedback.after_work(
-            self.algorithm, tick, ids, choice, counted, self.sent, work, self.n_tasks
+            tick, ids, choice, counted, self.sent, work, self.n_tasks
         )
         self.loads = work.loads
         for robot, msg, status in self.events:
@@ -384,7 +376,7 @@ class EnvironmentNode:
             (
                 self.alarm,
                 self.inbox,
-                self.alive_sub,
+                self.tokens,
                 self.token,
                 self.pub_world,
                 self.journal,

@@ -25,7 +25,7 @@ from environment.schema import AnyMap, Field, Float, Int, Map, Numbers, Text
 from environment.schema import Limits as Limits
 from environment.schema import ProtocolError as ProtocolError
 
-VERSION = 2
+VERSION = 2  # 2: every field checked, the process nonce; the policy contract's feedback
 PREFIX = "swarm"
 MAX_PAYLOAD = 64 * 1024  # bytes: larger payloads are refused (and counted) before decoding
 HUB_DROP_BYTES = 1 << 20  # and the hub's Zenoh low_pass_filter drops these unseen
@@ -137,12 +137,13 @@ class Choice(Message):
     nonce: int
 
 
-LOSS_DETAIL = Map(
+REPORT_DETAIL = Map(  # loss: message (+ task, state, obs_delay_ms); policy: error
     {
         "message": Text(("obs", "choice")),
         "task": TASK,
         "state": Numbers(),
         "obs_delay_ms": DELAY,
+        "error": Text(max_len=500),
     }
 )
 
@@ -155,14 +156,14 @@ class Report(Message):
     SCHEMA: ClassVar = {
         "tick": TICK,
         "robot": ROBOT,
-        "fault": Text(("loss",)),
-        "detail": LOSS_DETAIL,
+        "fault": Text(("loss", "policy")),
+        "detail": REPORT_DETAIL,
         "nonce": NONCE,
     }
     tick: int
     robot: int
-    fault: str  # "loss"
-    detail: dict  # {"message": "obs"} or {"message": "choice", "task": 2, "state": [...]}
+    fault: str  # "loss", or "policy": the robot cannot run the run's policy and leaves
+    detail: dict  # {"message": "obs"}, {"message": "choice", "task": 2, ...}, {"error": "..."}
     nonce: int
 
 
@@ -202,8 +203,9 @@ class Obs(Message):
     """What a robot perceives at ``tick``, and the feedback for its last counted choice.
 
     ``feedback_tick`` is -1 when there is none (first tick, or just joined). Else
-    ``feedback_task`` is the task performed (RTM; -1 none) or credited (LA), and
-    ``feedback_reward`` the LA reward beta (0/1).
+    the feedback of the policy contract: ``feedback_task`` the task credited (-1
+    none), ``feedback_reward`` the reward of eq. 10 (0/1), ``feedback_performed``
+    the task performed (-1 none).
     """
 
     kind: ClassVar[str] = "obs"
@@ -214,6 +216,7 @@ class Obs(Message):
         "feedback_tick": Int(-1, MAX_TICK),
         "feedback_task": TASK,
         "feedback_reward": Int(0, 1),
+        "feedback_performed": TASK,
     }
     tick: int
     robot: int
@@ -221,6 +224,7 @@ class Obs(Message):
     feedback_tick: int
     feedback_task: int
     feedback_reward: int
+    feedback_performed: int
 
 
 @dataclass(frozen=True)

@@ -27,13 +27,16 @@ import zenoh
 
 from environment import bus, pki
 from environment import protocol as wire
-from robot import policy as core
+from robot.errors import PolicyConfigError, PolicyLoadError
 from robot.faults import FaultParams, Injector
+from robot.policy import Feedback, RobotKeys
+from robot.registry import PolicySpec
 
 HELLO_EVERY_S = 0.25
 JOIN_POLL_S = 0.005
-ENV_GONE_S = 5.0
-WARN_EVERY_S = 1.0  # leave when the environment's token has been gone this long
+ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
+WARN_EVERY_S = 1.0
+REFUSED = 5  # exit code: this robot cannot run the run's policy
 
 
 class Stop(Exception):
@@ -64,7 +67,9 @@ class RobotNode:
         self.env_watch = session.liveliness().declare_subscriber(
             wire.alive_key(run_id, "env"), self._on_env_token, history=True
         )
-        self.params: core.PolicyParams | None = None
+        self.spec: PolicySpec | None = None
+        self.params = None  # the policy's parameters, once welcomed
+        self.refused: str | None = None  # why this robot cannot run the run's policy
         self.pending: list[tuple[float, int, str, object]] = []  # (due, seq, kind, item)
         self._seq = 0
         self.last_tick = -1
@@ -103,7 +108,7 @@ class RobotNode:
         # Polls rather than a timed drain: a timed wait would leave a helper thread handing
         # over every later message (one thread switch more per tick; see environment.bus).
         next_hello = 0.0
-        while self.params is None and not self.stopped:
+        while self.spec is None and not self.stopped:
             if time.monotonic() >= next_hello:
                 self.pub_hello.put(hello)
                 next_hello = time.monotonic() + HELLO_EVERY_S
@@ -112,28 +117,38 @@ class RobotNode:
             time.sleep(JOIN_POLL_S)
 
     def _welcome(self, msg: wire.Welcome) -> None:
-        """Take the run's configuration; a welcome that is not for this process, or whose
-        configuration cannot be used, is ignored (the robot goes on saying hello)."""
+        """Load the run's policy by the name and parameters the welcome carries, or leave.
+
+        A welcome for another process (its nonce) is ignored."""
         if msg.robot != self.robot or msg.nonce != self.nonce:
             return
+        config = msg.config
         try:
-            config = msg.config
-            seed = config["seed"]
-            if not (isinstance(seed, int) and 0 <= seed < 2**63):
-                raise ValueError(f"seed must be an integer in [0, 2**63): {seed!r:.40}")
-            params = core.PolicyParams(**config["policy"])
-            if params.n_tasks > wire.MAX_TASKS:
-                raise ValueError(f"{params.n_tasks} tasks, at most {wire.MAX_TASKS}")
-            faults = FaultParams.from_dict(config.get("faults", {}))
-        except (KeyError, TypeError, ValueError) as err:
-            self._warn(f"ignored a welcome it cannot use: {err!s:.200}")
+            spec = PolicySpec.from_dict(config.get("policy"))
+            seed, n_tasks = config.get("seed"), len(config.get("world", {}).get("loads", ()))
+            if not (isinstance(seed, int) and 0 <= seed < 2**63 and 0 < n_tasks <= wire.MAX_TASKS):
+                raise PolicyConfigError(f"a welcome without a seed or loads: {config!r:.100}")
+            faults = Injector(FaultParams.from_dict(config.get("faults", {})), seed, self.robot)
+            self.keys = RobotKeys.make(seed, np.array([self.robot]), n_tasks)
+            self.state = spec.policy.initial_state(spec.params, self.keys)
+        except Exception as err:  # the policy's own code runs here: whatever it raises, leave
+            self._refuse(config.get("policy"), err)
             return
-        self.keys = core.RobotKeys.make(seed, np.array([self.robot]), params.n_tasks)
-        self.state = core.initial_state(params, self.keys)
-        self.faults = Injector(faults, seed, self.robot)
-        self.limits = wire.Limits(n_tasks=params.n_tasks)
+        self.spec, self.params, self.faults = spec, spec.params, faults
+        self.limits = wire.Limits(n_tasks=n_tasks)
         self.heard_tick = msg.tick
-        self.params = params
+
+    def _refuse(self, policy, err: Exception) -> None:
+        """Say why (on stderr, and to the environment), then leave cleanly."""
+        name = policy.get("name") if isinstance(policy, dict) else None
+        known = isinstance(err, PolicyLoadError | PolicyConfigError)
+        why = (str(err) if known else f"{type(err).__name__}: {err}")[:500]
+        print(f"robot {self.robot}: cannot run policy {name!r}: {why}; leaving", file=sys.stderr)
+        self.refused = why
+        tick = max(self.heard_tick, 0)
+        report = wire.Report(tick, self.robot, "policy", {"error": why}, self.nonce)
+        self.pub_report.put(report.encode())
+        self.stopped = True
 
     def run(self) -> None:
         self.join()
@@ -164,7 +179,7 @@ class RobotNode:
         if msg.robot != self.robot:
             return  # names another robot: not for this one, whatever key it came on
         if isinstance(msg, wire.Welcome):
-            if self.params is None:
+            if self.spec is None and self.refused is None:
                 self._welcome(msg)
         elif isinstance(msg, wire.Refuse):
             if msg.nonce == self.nonce:
@@ -172,7 +187,7 @@ class RobotNode:
         elif isinstance(msg, wire.Obs):
             # Ticks come one by one: an observation beyond the next one is forged or garbled,
             # and acting on it would make the robot ignore every real one after it.
-            if self.params is not None and msg.tick <= self.heard_tick + 1:
+            if self.spec is not None and msg.tick <= self.heard_tick + 1:
                 self.heard_tick = max(self.heard_tick, msg.tick)
                 self._receive_obs(msg)
         elif isinstance(msg, wire.Kill):
@@ -195,16 +210,13 @@ class RobotNode:
         if obs.tick <= self.last_tick:
             return  # older than what this robot already answered (reordered by delays)
         self.last_tick = obs.tick
-        if obs.feedback_tick > self.last_feedback_tick:
-            self.last_feedback_tick = obs.feedback_tick
-            self.state = core.learn(
-                self.params,
-                self.state,
-                np.array([obs.feedback_task]),
-                np.array([obs.feedback_reward]),
-            )
-        stimulus = np.asarray(obs.loads, dtype=np.float64)[None, :]
-        task = int(core.choose_task(self.params, self.state, stimulus, self.keys, obs.tick)[0])
+        try:
+            task = self._decide(obs)
+        except Exception as err:  # the policy's own code: whatever it raises, leave cleanly
+            self._refuse(self.spec.to_dict(), err)
+            return
+        if task is None:
+            return
         state = self.state[0].tolist()
         if self.faults.lose_choice(obs.tick):
             self._report(
@@ -218,6 +230,30 @@ class RobotNode:
             self._hold(delay, "choice", choice)
         else:
             self.pub_choice.put(choice.encode())
+
+    def _decide(self, obs: wire.Obs) -> int | None:
+        """Learn from the feedback the observation carries, then choose (None: a bad obs)."""
+        policy, n_tasks = self.spec.policy, self.state.shape[-1]
+        if obs.feedback_tick > self.last_feedback_tick and self._feedback_ok(obs, n_tasks):
+            self.last_feedback_tick = obs.feedback_tick
+            fb = Feedback(
+                np.array([obs.feedback_performed]),
+                np.array([obs.feedback_task]),
+                np.array([obs.feedback_reward], dtype=np.int8),
+            )
+            self.state = policy.learn(self.params, self.state, fb)
+        if len(obs.loads) != n_tasks:
+            self._warn(f"ignored an obs of {len(obs.loads)} tasks")
+            return None
+        stimulus = np.asarray(obs.loads, dtype=np.float64)[None, :]
+        return int(policy.choose_task(self.params, self.state, stimulus, self.keys, obs.tick)[0])
+
+    def _feedback_ok(self, obs: wire.Obs, n_tasks: int) -> bool:
+        ok = -1 <= obs.feedback_task < n_tasks and obs.feedback_reward in (0, 1)
+        ok = ok and obs.feedback_performed in (-1, obs.feedback_task)
+        if not ok:
+            self._warn(f"ignored feedback out of range in obs {obs.tick}")
+        return ok
 
     def _report(self, tick: int, detail: dict) -> None:
         self.pub_report.put(wire.Report(tick, self.robot, "loss", detail, self.nonce).encode())
@@ -281,7 +317,7 @@ def run_robot(
         )
         node = RobotNode(session, run_id, robot)
         node.run()
-        return 0
+        return REFUSED if node.refused else 0
     except Stop:
         return 0
     except Refused as err:

@@ -17,7 +17,7 @@ VALID = [
     wire.Report(7, 3, "loss", {"message": "choice", "task": 1, "state": [1.0] * 4}, NONCE),
     wire.Welcome(3, -1, NONCE, {"seed": 1, "policy": {}}),
     wire.Refuse(3, NONCE, "robot id 3 is taken"),
-    wire.Obs(8, 3, [0.0, 1.5, 2.0, 3.0], 7, 2, 1),
+    wire.Obs(8, 3, [0.0, 1.5, 2.0, 3.0], 7, 2, 1, 2),
     wire.Kill(3, 9),
     wire.Control(3, "stop", "run finished"),
 ]

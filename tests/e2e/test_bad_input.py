@@ -35,6 +35,22 @@ from orchestrator.analysis.logread import iter_messages
         (["up", "--run-id", "a/b"], "--run-id"),
         (["up", "--listen", "nohost"], "--listen"),
         (["robot", "--connect", "tcp/127.0.0.1:7447", "--run-id", "x", "--ids", "9-3"], "ids"),
+        (["sim", "--algorithm", "no_such_mod:POLICY"], "install the package that provides it"),
+        (["sim", "--algorithm", "robot.threshold:response"], "not a robot.policy.Policy"),
+        (["sim", "--algorithm", "lrp", "--param", "learning_rate=2"], "--learning-rate must be"),
+        (
+            ["sim", "--algorithm", "ant", "--param", "leave=often"],
+            "--param leave must be a number: 'often'",
+        ),
+        (["sim", "--algorithm", "ant", "--param", "leave=1.5"], "--param leave must be"),
+        (["sim", "--param", "sigmaa=1"], "has no parameter 'sigmaa'"),
+        (["sim", "--param", "sigma"], "NAME=VALUE"),
+        (["sim", "--algorithm", "ant", "--selection", "max"], "no parameter --selection"),
+        (["sim", "--selection", "best"], "--selection must be one of max, random"),
+        (["sim", "--param-file", "missing.toml"], "--param-file"),
+        (["policy", "show", "greedy"], "unknown policy 'greedy'"),
+        (["policy", "check", "lrep", "--param", "epsilon=0"], "--param epsilon must be"),
+        (["experiment", "paper", "--out", "x", "--algorithms", "rtm"], "--algorithms"),
     ],
 )
 def test_a_bad_cli_value_is_one_line_exit_2(swarm, args, needle):

@@ -131,7 +131,7 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
             (f"swarm/{RUN}/to/*/kill", wire.Kill(99, tick).encode()),
             (f"swarm/{RUN}/to/*/control", wire.Control(99, "stop", "forged").encode()),
             (f"swarm/{RUN}/to/*/control", _pack(command="stop", reason="old format")),
-            (wire.to_robot_key(RUN, 1, "obs"), wire.Obs(10**9, 1, [0.0] * 4, -1, -1, 0).encode()),
+            (wire.to_robot_key(RUN, 1, "obs"), wire.Obs(10**9, 1, [0.0] * 4, -1, -1, 0, -1).encode()),
         ]
         for key, payload in attacks:
             s.put(key, payload, congestion_control=BLOCK)

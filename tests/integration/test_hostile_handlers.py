@@ -126,7 +126,7 @@ robot_keys = st.builds(lambda r, k: f"swarm/{RUN}/to/{r}/{k}", robot_ids, robot_
 @given(
     messages=st.lists(st.tuples(robot_keys, payloads) | _on_its_key(f"swarm/{RUN}/to"), max_size=8)
 )
-@example(messages=[(f"swarm/{RUN}/to/1/obs", wire.Obs(8, 1, [1.0] * 4, -1, -1, 0).encode())])
+@example(messages=[(f"swarm/{RUN}/to/1/obs", wire.Obs(8, 1, [1.0] * 4, -1, -1, 0, -1).encode())])
 def test_the_robot_handlers_never_raise(robot, messages, kills):
     for key, payload in messages:
         before = len(kills)

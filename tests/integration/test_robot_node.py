@@ -12,8 +12,9 @@ import pytest
 
 from environment import bus
 from environment import protocol as wire
-from robot import policy as core
-from robot.policy import PolicyParams
+from orchestrator.config import RunConfig
+from robot.policy import Feedback, RobotKeys
+from robot.registry import PolicySpec
 
 RUN = "node-test"
 
@@ -65,12 +66,7 @@ def next_message(inbox, kind: str, timeout_s: float = 20.0):
     raise AssertionError(f"no {kind} message within {timeout_s} s")
 
 
-CONFIG = {
-    "policy": {"algorithm": "threshold", "selection": "max", "n_tasks": 4},
-    "algorithm": "threshold",
-    "seed": 42,
-    "faults": {"loss": 0.0},
-}
+CONFIG = {**RunConfig.of("threshold", seed=42).to_dict(), "faults": {"loss": 0.0}}
 
 
 def test_a_robot_joins_decides_with_the_core_and_stops(hub):
@@ -80,23 +76,25 @@ def test_a_robot_joins_decides_with_the_core_and_stops(hub):
     assert robot == 3 and hello.pid == proc.pid
     welcome = wire.Welcome(3, -1, hello.nonce, CONFIG)
     session.put(wire.to_robot_key(RUN, 3, "welcome"), welcome.encode())
-    params = PolicyParams(**CONFIG["policy"])
-    keys = core.RobotKeys.make(42, np.array([3]), 4)
-    state = core.initial_state(params, keys)
+    spec = PolicySpec.from_dict(CONFIG["policy"])
+    policy, params = spec.policy, spec.params
+    keys = RobotKeys.make(42, np.array([3]), 4)
+    state = policy.initial_state(params, keys)
     loads = [[50.0, 10.0, 0.0, 80.0], [49.0, 10.0, 0.0, 79.0]]
     expected = -1
     for tick, row in enumerate(loads):
-        feedback = (-1, -1, 0) if tick == 0 else (0, expected, 0)
+        feedback = (-1, -1, 0, -1) if tick == 0 else (0, expected, 0, expected)
         session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(tick, 3, row, *feedback).encode())
         if tick:
-            state = core.learn(params, state, np.array([expected]))
-        expected = int(core.choose_task(params, state, np.array([row]), keys, tick)[0])
+            fb = Feedback.of([expected], [expected], [0])
+            state = policy.learn(params, state, fb)
+        expected = int(policy.choose_task(params, state, np.array([row]), keys, tick)[0])
         _, choice = next_message(inbox, "choice")
         assert (choice.tick, choice.robot, choice.task) == (tick, 3, expected)
         assert choice.state == state[0].tolist() and choice.nonce == hello.nonce
     # a malformed observation is ignored, and the robot goes on
     session.put(wire.to_robot_key(RUN, 3, "obs"), b"\x93garbage")
-    session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(2, 3, loads[1], -1, -1, 0).encode())
+    session.put(wire.to_robot_key(RUN, 3, "obs"), wire.Obs(2, 3, loads[1], -1, -1, 0, -1).encode())
     assert next_message(inbox, "choice")[1].tick == 2
     session.put(wire.to_robot_key(RUN, 3, "control"), wire.Control(3, "stop", "test").encode())
     assert proc.wait(10) == 0
@@ -137,23 +135,19 @@ def test_a_robot_believes_only_what_is_addressed_to_it(hub):
             wire.to_robot_key(RUN, 5, kind), msg.encode() if hasattr(msg, "encode") else msg
         )
 
-    put("welcome", wire.Welcome(5, -1, hello.nonce + 1, CONFIG))  # another process's welcome
-    put("welcome", wire.Welcome(5, -1, hello.nonce, {**CONFIG, "policy": {"n_tasks": "x"}}))
-    put("welcome", wire.Welcome(5, -1, hello.nonce, {**CONFIG, "seed": -3}))
-    put("welcome", wire.Welcome(5, -1, hello.nonce, {**CONFIG, "faults": {"loss": float("nan")}}))
+    put("welcome", wire.Welcome(5, -1, hello.nonce + 1, {**CONFIG, "seed": -3}))  # not for it
     assert next_message(inbox, "hello")[1].nonce == hello.nonce  # not welcomed: still asking
     put("welcome", wire.Welcome(5, -1, hello.nonce, CONFIG))
     put("kill", wire.Kill(4, 0))  # names robot 4, on robot 5's key
     put("control", wire.Control(6, "stop", "forged"))
-    put("obs", wire.Obs(10**9, 5, [1.0] * 4, -1, -1, 0))  # beyond the next tick: forged
-    put("obs", wire.Obs(0, 5, [1.0, 2.0, 3.0, 4.0], -1, -1, 0))
+    put("obs", wire.Obs(10**9, 5, [1.0] * 4, -1, -1, 0, -1))  # beyond the next tick: forged
+    put("obs", wire.Obs(0, 5, [1.0, 2.0, 3.0, 4.0], -1, -1, 0, -1))
     _, choice = next_message(inbox, "choice")
     assert choice.tick == 0 and proc.poll() is None  # alive, and answering the real tick 0
-    put("obs", wire.Obs(1, 5, [1.0, 2.0, 3.0, 4.0], 0, -1, 0))
+    put("obs", wire.Obs(1, 5, [1.0, 2.0, 3.0, 4.0], 0, -1, 0, -1))
     assert next_message(inbox, "choice")[1].tick == 1
     put("control", wire.Control(5, "stop", "the real one"))
     assert proc.wait(10) == 0
-    assert "ignored a welcome it cannot use" in proc.stderr.read()
 
 
 def test_a_refused_robot_says_why_and_exits_non_zero(hub):
@@ -167,3 +161,32 @@ def test_a_refused_robot_says_why_and_exits_non_zero(hub):
     assert proc.wait(10) == 4
     err = proc.stderr.read()
     assert "robot id 2 is taken by pid 1 on lab-a" in err and "not for this process" not in err
+
+
+@pytest.mark.parametrize(
+    "policy,needle",
+    [
+        ({"name": "not_installed_mod:POLICY", "params": {}}, "cannot import 'not_installed_mod'"),
+        ({"name": "lrp", "params": {"learning_rate": 7}}, "'learning_rate' must be in (0, 1)"),
+        ({"name": "lrp"}, None),  # no params: the defaults; this one runs
+        ("threshold", "a policy needs a name and parameters"),
+    ],
+)
+def test_a_robot_that_cannot_run_the_policy_says_so_and_leaves(hub, policy, needle):
+    session, inbox, spawn = hub
+    proc = spawn(4)
+    _, hello = next_message(inbox, "hello")
+    config = {**CONFIG, "policy": policy}
+    welcome = wire.Welcome(4, -1, hello.nonce, config)
+    session.put(wire.to_robot_key(RUN, 4, "welcome"), welcome.encode())
+    if needle is None:
+        obs = wire.Obs(0, 4, [1.0, 2.0, 3.0, 4.0], -1, -1, 0, -1)
+        session.put(wire.to_robot_key(RUN, 4, "obs"), obs.encode())
+        assert next_message(inbox, "choice")[1].state == [0.25] * 4
+        session.put(wire.to_robot_key(RUN, 4, "control"), wire.Control(4, "stop", "t").encode())
+        assert proc.wait(10) == 0
+        return
+    _, report = next_message(inbox, "report")
+    assert report.fault == "policy" and needle in report.detail["error"]
+    assert proc.wait(10) == 5
+    assert "robot 4: cannot run policy" in proc.stderr.read()
