@@ -8,6 +8,8 @@ there are at least two runs.
 
 from __future__ import annotations
 
+import itertools
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -46,23 +48,43 @@ def draw_curves(ax, curves: np.ndarray, *, band: bool = True, label: bool = True
     ax.grid(True, alpha=0.3)
 
 
-def plot_runs(loads: np.ndarray, robots: np.ndarray, path: Path, title: str) -> Path:
-    """Two panels over the same time axis: load per task, and robots working on each task."""
+def _wrap(text: str, width_in: float, fontsize: float) -> str:
+    """``text`` broken at spaces into lines that fit ``width_in`` inches at ``fontsize`` points
+    (DejaVu Sans averages about 0.6 em a character)."""
+    chars = max(20, int(width_in * 72 / (0.62 * fontsize)))
+    return "\n".join(textwrap.fill(line, chars) for line in text.split("\n"))
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path)  # at the figure's own dpi, the one its text was laid out and checked at
+    _pyplot().close(fig)
+    return path
+
+
+def runs_figure(loads: np.ndarray, robots: np.ndarray, title: str):
+    """The figure of `plot_runs`, not yet saved."""
     plt = _pyplot()
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 7), sharex=True, constrained_layout=True)
+    fig, (top, bottom) = plt.subplots(
+        2, 1, figsize=(9, 7), dpi=110, sharex=True, constrained_layout=True
+    )
     runs = loads.shape[1]
     spread = "mean ± 1 std" if runs > 1 else "one run"
     draw_curves(top, loads)
     top.set_ylabel(LOAD_LABEL)
-    top.set_title(f"{title}\nload per task ({spread} over {runs} run{'s' * (runs > 1)})")
-    top.legend(loc="upper right", ncols=min(4, loads.shape[2]))
+    head = f"{title}\nload per task ({spread} over {runs} run{'s' * (runs > 1)})"
+    top.set_title(_wrap(head, 8.0, 12))
     draw_curves(bottom, robots, label=False)
     bottom.set_ylabel("robots on the task")
     bottom.set_xlabel(TICK_LABEL)
     bottom.set_title("robots per task")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    # below the panels, not over the curves or the titles
+    fig.legend(loc="outside lower center", ncols=min(7, loads.shape[2]), title="task")
+    return fig
+
+
+def plot_runs(loads: np.ndarray, robots: np.ndarray, path: Path, title: str) -> Path:
+    """Two panels over the same time axis: load per task, and robots working on each task."""
+    return _save(runs_figure(loads, robots, title), path)
 
 
 def _long_tail(panels: Sequence[np.ndarray]) -> bool:
@@ -84,6 +106,17 @@ def plot_grid(
     title: str,
     notes: Mapping[tuple[str, str], str] | None = None,
 ) -> Path:
+    """Small multiples of mean load curves, one panel per (row, column): see `grid_figure`."""
+    return _save(grid_figure(panels, rows, cols, title, notes), path)
+
+
+def grid_figure(
+    panels: Mapping[tuple[str, str], np.ndarray],
+    rows: Sequence[str],
+    cols: Sequence[str],
+    title: str,
+    notes: Mapping[tuple[str, str], str] | None = None,
+):
     """Small multiples: one panel per (row, column) of mean load curves with spread bands.
 
     Panels of a row share their axes (so the columns, e.g. noise levels, compare
@@ -93,10 +126,12 @@ def plot_grid(
     ``notes`` are printed in a panel's corner (e.g. its makespan).
     """
     plt = _pyplot()
+    width_in = 3.4 * len(cols) + 1.2
     fig, axes = plt.subplots(
         len(rows),
         len(cols),
-        figsize=(3.4 * len(cols) + 1.2, 2.7 * len(rows) + 1.1),
+        figsize=(width_in, 2.7 * len(rows) + 1.6),
+        dpi=100,
         sharey="row",
         squeeze=False,
         constrained_layout=True,
@@ -117,6 +152,8 @@ def plot_grid(
             ax.set_ylim(bottom=0)
             if i == 0:
                 ax.set_title(col, fontsize=11)
+            if i == len(rows) - 1:
+                ax.set_xlabel(TICK_LABEL)
             if j == 0:
                 label = row + ("\n(symlog axes)" if tail else "")
                 ax.set_ylabel(label, fontsize=11, fontweight="bold")
@@ -133,12 +170,67 @@ def plot_grid(
                     bbox=box,
                 )
     runs = next(iter(panels.values())).shape[1] if panels else 0
-    fig.suptitle(f"{title}\nmean over {runs} runs, band ± 1 std", fontsize=12)
-    fig.supxlabel(TICK_LABEL)
-    fig.supylabel(LOAD_LABEL)
+    # the title wrapped to the figure's width, the legend in a row below everything: a
+    # legend in the right margin ran over a title wider than the panels (fig6 of one noise)
+    head = f"{title}\nmean over {runs} runs, band ± 1 std"
+    fig.suptitle(_wrap(head, width_in - 0.4, 12), fontsize=12)
+    fig.supylabel(
+        LOAD_LABEL
+    )  # the x label is on each bottom panel: a supxlabel ran under the legend
     handles, labels = axes[0, 0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, labels, loc="outside right upper", title="task load")
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+        ncols = min(len(handles), max(2, len(cols) * 2))
+        fig.legend(handles, labels, loc="outside lower center", ncols=ncols, title="task load")
+    return fig
+
+
+def text_boxes(fig) -> list[tuple[str, object]]:
+    """Every piece of text drawn on ``fig`` (titles, labels, tick labels, notes; a legend as
+    one box), as (text, window extent), after a draw."""
+    renderer = fig.canvas.get_renderer()
+    fig.draw_without_rendering()
+    texts = list(fig.texts)
+    texts += [t for t in (fig._suptitle, fig._supxlabel, fig._supylabel) if t not in texts]
+    texts = [t for t in texts if t is not None and t.get_text()]
+    boxes = [(t.get_text(), t.get_window_extent(renderer)) for t in texts if t.get_visible()]
+    boxes += [("legend", legend.get_window_extent(renderer)) for legend in fig.legends]
+    for ax in fig.axes:
+        items = [ax.title, ax._left_title, ax._right_title, ax.xaxis.label, ax.yaxis.label]
+        items += ax.texts + ax.get_xticklabels() + ax.get_yticklabels()
+        boxes += [
+            ("legend", legend.get_window_extent(renderer)) for legend in [ax.get_legend()] if legend
+        ]
+        boxes += [
+            (t.get_text(), t.get_window_extent(renderer))
+            for t in items
+            if t.get_visible() and t.get_text() and _inside_view(ax, t)
+        ]
+    return boxes
+
+
+def _inside_view(ax, text) -> bool:
+    # matplotlib keeps tick labels for ticks outside the view limits and does not draw them
+    if text in ax.get_xticklabels():
+        lo, hi = sorted(ax.get_xlim())
+        return lo <= text.get_position()[0] <= hi
+    if text in ax.get_yticklabels():
+        lo, hi = sorted(ax.get_ylim())
+        return lo <= text.get_position()[1] <= hi
+    return True
+
+
+def overlapping_text(fig) -> list[str]:
+    """What is wrong with the text of ``fig``: pairs of texts that overlap, texts cut by its edge."""
+    boxes = text_boxes(fig)
+    width, height = fig.canvas.get_width_height()
+    found = [
+        f"{a!r} overlaps {b!r}"
+        for (a, box_a), (b, box_b) in itertools.combinations(boxes, 2)
+        if box_a.overlaps(box_b)
+    ]
+    found += [
+        f"{text!r} runs off the figure"
+        for text, box in boxes
+        if box.x0 < -0.5 or box.y0 < -0.5 or box.x1 > width + 0.5 or box.y1 > height + 0.5
+    ]
+    return found
