@@ -1,8 +1,8 @@
 """`swarm analyze`, `swarm compare` and `swarm log recover`: run logs in, measures out.
 
 A thin edge over orchestrator.analysis: it expands paths, turns a bad log into
-one line on stderr with exit code 2, and prints (rich tables, or one JSON
-object with --json).
+one line on stderr with exit code 2, and prints: tables that fit the terminal,
+CSV, Markdown, or one JSON object (``--format``; ``--json`` is ``--format json``).
 """
 
 from __future__ import annotations
@@ -17,8 +17,29 @@ import typer
 
 from orchestrator import analysis
 from orchestrator.analysis.logread import LogError, TornLogWarning
+from orchestrator.cli.sheets import Format
 
 log_app = typer.Typer(help="Run log tools.", no_args_is_help=True)
+
+FormatOpt = Annotated[
+    Format | None,
+    typer.Option(
+        "--format",
+        help="table (fits the terminal's width), csv, json or markdown.",
+        show_default="table",
+    ),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="The same as --format json.")]
+
+
+def output_format(fmt: Format | None, json_out: bool) -> Format:
+    """--format, with --json as its alias; the two may not disagree."""
+    if json_out and fmt not in (None, Format.json):
+        raise typer.BadParameter(
+            f"--json means --format json; drop one of them (got --format {fmt.value})",
+            param_hint="'--json'",
+        )
+    return Format.json if json_out else fmt or Format.table
 
 
 def _fail(message: str) -> typer.Exit:
@@ -70,15 +91,15 @@ def analyze(
             show_default=False,
         ),
     ],
-    json_out: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    fmt: FormatOpt = None,
+    json_out: JsonOpt = False,
     plot: Annotated[
         Path | None,
         typer.Option(help="Draw the load curves and robots per task (mean and band) to this PNG."),
     ] = None,
 ) -> None:
     """Measures of each run and their mean with a 95% interval: makespan, optimum, waste, switches, policies, faults."""
+    fmt = output_format(fmt, json_out)
     if plot is not None and not plot.parent.is_dir():
         raise _fail(f"cannot write {plot}: {plot.parent} is not a directory (--plot)")
     runs = analyse_paths(paths)
@@ -91,24 +112,28 @@ def analyze(
         title = f"{first['algorithm']}/{first['selection']}, {first['robots']} robots, noise {first['noise']:g}"
         plot_runs(loads, robots, plot, title + (f" ({len(runs)} logs)" if len(runs) > 1 else ""))
         result["plot"] = str(plot)
-    if json_out:
-        print(json.dumps(result))
-        return
-    from orchestrator.cli.tables import print_analysis
+    from orchestrator.cli import tables
 
-    print_analysis(result)
+    if fmt is Format.json:
+        print(json.dumps(result))
+    elif fmt is Format.csv:
+        sys.stdout.write(tables.analysis_csv(result))
+    elif fmt is Format.markdown:
+        sys.stdout.write(tables.analysis_markdown(result))
+    else:
+        tables.print_analysis(result)
 
 
 def compare(
     a: Annotated[Path, typer.Argument(help="Baseline: a run log or a directory of them.")],
     b: Annotated[Path, typer.Argument(help="Changed: a run log or a directory of them.")],
-    json_out: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object on stdout.")
-    ] = False,
+    fmt: FormatOpt = None,
+    json_out: JsonOpt = False,
 ) -> None:
     """The difference B - A of every measure, with its 95% Welch interval."""
     from orchestrator.stats import welch
 
+    fmt = output_format(fmt, json_out)
     runs_a, runs_b = analyse_paths([a], with_series=False), analyse_paths([b], with_series=False)
     emulated = any(r["source"] == "emulator" for r in runs_a + runs_b)
     measures = analysis.MEASURES + (analysis.EMULATED_MEASURES if emulated else ())
@@ -134,12 +159,16 @@ def compare(
             }
         )
     result = {"a": str(a), "b": str(b), "n_a": len(runs_a), "n_b": len(runs_b), "measures": rows}
-    if json_out:
-        print(json.dumps(result))
-        return
-    from orchestrator.cli.tables import print_comparison
+    from orchestrator.cli import tables
 
-    print_comparison(result)
+    if fmt is Format.json:
+        print(json.dumps(result))
+    elif fmt is Format.csv:
+        sys.stdout.write(tables.comparison_csv(result))
+    elif fmt is Format.markdown:
+        sys.stdout.write(tables.comparison_markdown(result))
+    else:
+        tables.print_comparison(result)
 
 
 def _reading(diff: dict, lower_better: bool | None) -> str:

@@ -5,9 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from rich.console import Console
-from rich.table import Table
+from rich.text import Text
 
 from orchestrator.analysis import EMULATED_MEASURES, MEASURES
+from orchestrator.cli.sheets import Column, Sheet, csv_text, markdown, print_sheets
 
 
 def _f(x, digits: int = 1) -> str:
@@ -48,45 +49,54 @@ def _digits(key: str) -> int:
     return 3 if key == "ratio" else 2 if key in ("switches_per_robot", "staleness_ticks") else 1
 
 
-def print_analysis(result: dict) -> None:
-    console, runs, mean = Console(), result["runs"], result["mean"]
+def _measures(runs: list[dict]) -> tuple:
     emulated = any(r["source"] == "emulator" for r in runs)
-    measures = MEASURES + (EMULATED_MEASURES if emulated else ())
+    return MEASURES + (EMULATED_MEASURES if emulated else ())
+
+
+def headline(result: dict) -> str:
+    runs = result["runs"]
     configs = sorted({_config(r) for r in runs})
-    console.print(f"[bold]swarm analyze: {len(runs)} run(s)[/bold]; " + "; ".join(configs))
+    return f"swarm analyze: {len(runs)} run(s); " + "; ".join(configs)
+
+
+def analysis_sheets(result: dict) -> list[Sheet]:
+    """Every table of `swarm analyze`: per run (several runs), the measures, per task, messages."""
+    runs, mean = result["runs"], result["mean"]
+    sheets = []
     if len(runs) > 1:
-        table = Table(title="per run", header_style="bold")
-        table.add_column("run")
-        for key in SHORT.values():
-            table.add_column(key, justify="right")
+        per_run = Sheet("per run", [Column("run", "left")] + [Column(h) for h in SHORT.values()])
         for r in runs:
-            table.add_row(_name(r), *[_f(r.get(k), _digits(k)) for k in SHORT])
-        console.print(table)
-    table = Table(
-        title=f"over {len(runs)} runs" if len(runs) > 1 else _name(runs[0]), header_style="bold"
-    )
-    table.add_column("measure")
+            per_run.add(_name(r), *[_f(r.get(k), _digits(k)) for k in SHORT])
+        sheets.append(per_run)
+    label = Column("measure", "left", wrap=True)
     if len(runs) > 1:
-        for col in ("mean", "95% CI", "min", "max"):
-            table.add_column(col, justify="right")
-        for key, label, _ in measures:
-            m = mean[key]
-            digits = _digits(key)
-            table.add_row(
-                label,
+        table = Sheet(
+            f"over {len(runs)} runs", [label, *map(Column, ("mean", "95% CI", "min", "max"))]
+        )
+        for key, name, _ in _measures(runs):
+            m, digits = mean[key], _digits(key)
+            table.add(
+                name,
                 _f(m["mean"], digits),
                 _interval(m, digits),
                 _f(m["min"], digits),
                 _f(m["max"], digits),
             )
     else:
-        table.add_column("value", justify="right")
-        for key, label, _ in measures:
-            table.add_row(label, _f(runs[0].get(key), _digits(key)))
-    console.print(table)
-    _print_tasks(console, runs)
-    if emulated:
-        _print_messages(console, runs)
+        table = Sheet(_name(runs[0]), [label, Column("value")])
+        for key, name, _ in _measures(runs):
+            table.add(name, _f(runs[0].get(key), _digits(key)))
+    sheets.append(table)
+    sheets.append(_tasks(runs))
+    sheets += _messages(runs)
+    return sheets
+
+
+def print_analysis(result: dict) -> None:
+    console, runs = Console(), result["runs"]
+    console.print(Text(headline(result), style="bold"))
+    print_sheets(analysis_sheets(result), console)
     if any(not r["cleared"] for r in runs):
         console.print(
             "[yellow]Some runs did not clear; their makespan is the ticks they ran "
@@ -96,122 +106,139 @@ def print_analysis(result: dict) -> None:
         console.print(f"plot written to {result['plot']}")
 
 
+def analysis_markdown(result: dict) -> str:
+    return markdown(analysis_sheets(result), heading=headline(result))
+
+
+RUN_FIELDS = ("file", "source", "torn", "algorithm", "selection", "robots", "noise", "dynamic")
+RUN_FIELDS += ("seed", "ticks")
+
+
+def analysis_csv(result: dict) -> str:
+    """One row per run: what it ran and every measure, at full precision."""
+    runs = result["runs"]
+    keys = [k for k, _, _ in _measures(runs)]
+    header = [*RUN_FIELDS, "loads0", *keys]
+    rows = [
+        [
+            *(r.get(k) for k in RUN_FIELDS),
+            " ".join(map(str, r["loads0"])),
+            *(r.get(k) for k in keys),
+        ]
+        for r in runs
+    ]
+    return csv_text(header, rows)
+
+
 def _interval(s: dict, digits: int = 2) -> str:
     lo, hi = s["ci95"]
     return "-" if lo is None else f"[{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def _print_tasks(console: Console, runs: list[dict]) -> None:
+def _tasks(runs: list[dict]) -> Sheet:
     kinds = {r["policy"]["kind"] for r in runs} - {None}
     value = {"thresholds": "mean threshold", "probabilities": "mean probability"}
-    table = Table(title="per task: robots engaged and the final policies", header_style="bold")
-    for col in (
-        "run",
-        "task",
-        "robots on it: mean",
-        "max",
-        " / ".join(value[k] for k in sorted(kinds)) or "policy",
-        "robots preferring it",
-    ):
-        table.add_column(col, justify="left" if col == "run" else "right")
+    heads = ("task", "robots on it: mean", "max")
+    heads += (" / ".join(value[k] for k in sorted(kinds)) or "policy", "robots preferring it")
+    sheet = Sheet(
+        "per task: robots engaged and the final policies",
+        [Column("run", "left"), *map(Column, heads)],
+        caption="final policy: each robot's last logged state; a robot prefers the task of its "
+        "lowest threshold (RTM) or highest probability (LA)",
+        keys=2,
+    )
     for r in runs:
         rp, pol = r["robots_per_task"], r["policy"]
         digits = 3 if pol["kind"] == "probabilities" else 1
-        for j in range(len(r["loads0"])):
-            table.add_row(
+        tasks = len(r["loads0"])
+        for j in range(tasks):
+            sheet.add(
                 _name(r) if j == 0 else "",
                 str(j),
                 _f(rp["mean"][j] if rp["mean"] else None, 2),
                 _f(rp["max"][j] if rp["max"] else None),
                 f"{pol['mean'][j]:.{digits}f}" if pol["kind"] else "-",
                 str(pol["specialists"][j]) if pol["kind"] else "-",
+                section=j == tasks - 1,
             )
-        table.add_section()
-    table.caption = (
-        "final policy: each robot's last logged state; a robot prefers the task of its lowest "
-        "threshold (RTM) or highest probability (LA)"
-    )
-    console.print(table)
+    return sheet
 
 
-def _print_messages(console: Console, runs: list[dict]) -> None:
-    keys = (
-        "made",
-        "sent",
-        "in_time",
-        "late",
-        "dropped",
-        "lost_obs",
-        "lost_choices",
-        "delayed",
-        "rejected",
-        "crashed",
-    )
-    heads = (
-        "robot",
-        "made",
-        "sent",
-        "in time",
-        "late",
-        "dropped",
-        "lost obs",
-        "lost choices",
-        "delayed",
-        "rejected",
-        "crashed",
-        "stale (ticks)",
-        "delay (ms)",
-    )
+MESSAGE_KEYS = ("made", "sent", "in_time", "late", "dropped", "lost_obs", "lost_choices")
+MESSAGE_KEYS += ("delayed", "rejected", "crashed")
+MESSAGE_HEADS = ("robot", "made", "sent", "in time", "late", "dropped", "lost obs")
+MESSAGE_HEADS += ("lost choices", "delayed", "rejected", "crashed", "stale (ticks)", "delay (ms)")
 
+
+def _messages(runs: list[dict]) -> list[Sheet]:
     def cells(c: dict, s: dict) -> list[str]:
-        counts = [str(c.get(k, 0)) for k in keys]
+        counts = [str(c.get(k, 0)) for k in MESSAGE_KEYS]
         return [*counts, _f(s.get("ticks_mean"), 3), _f(s.get("delay_ms_mean"), 2)]
 
+    sheets = []
     for r in runs:
         if "messages" not in r:
             continue
-        table = Table(title=f"messages: {_name(r)}", header_style="bold")
-        for h in heads:
-            table.add_column(h, justify="right")
+        sheet = Sheet(
+            f"messages: {_name(r)}",
+            [Column(h) for h in MESSAGE_HEADS],
+            caption="made: choices decided; sent: made - lost before sending; staleness: counted "
+            "tick - tick decided on; delay: injected obs + choice delay per counted choice",
+        )
         if len(runs) == 1:  # per robot for one run; totals only when there are several
             stale = r["staleness"]["per_robot"]
             for robot, counts in r["messages"]["per_robot"].items():
-                table.add_row(robot, *cells(counts, stale.get(robot, {})))
-            table.add_section()
-        table.add_row("all", *cells(r["messages"]["total"], r["staleness"]))
-        table.caption = (
-            "made: choices decided; sent: made - lost before sending; staleness: counted tick - "
-            "tick decided on; delay: injected obs + choice delay per counted choice"
-        )
-        console.print(table)
+                sheet.add(robot, *cells(counts, stale.get(robot, {})))
+            sheet.sections.add(len(sheet.rows) - 1)
+        sheet.add("all", *cells(r["messages"]["total"], r["staleness"]))
+        sheets.append(sheet)
+    return sheets
 
 
-def print_comparison(result: dict) -> None:
-    console = Console()
-    table = Table(
-        title=f"swarm compare: B - A  (A: {result['a']}, {result['n_a']} runs; B: {result['b']}, "
+COMPARE_FIELDS = ("measure", "label", "a", "b", "n_a", "n_b", "difference")
+COMPARE_FIELDS += ("ci95_lo", "ci95_hi", "significant", "reading")
+
+
+def comparison_sheet(result: dict) -> Sheet:
+    sheet = Sheet(
+        f"swarm compare: B - A  (A: {result['a']}, {result['n_a']} runs; B: {result['b']}, "
         f"{result['n_b']} runs)",
-        header_style="bold",
+        [Column("measure", "left", wrap=True), *map(Column, ("A mean", "B mean", "B - A"))]
+        + [Column("95% CI (Welch)"), Column("reading", "left", wrap=True)],
     )
-    for col in ("measure", "A mean", "B mean", "B - A", "95% CI (Welch)", "reading"):
-        table.add_column(col, justify="left" if col in ("measure", "reading") else "right")
     for m in result["measures"]:
         lo, hi = m["ci95"]
         ci = "-" if lo is None else f"[{lo:+.2f}, {hi:+.2f}]"
-        colour = {"better": "green", "worse": "red"}.get(m["reading"], "")
-        reading = f"[{colour}]{m['reading']}[/{colour}]" if colour else m["reading"]
-        table.add_row(
+        colour = {"better": "green", "worse": "red"}.get(m["reading"])
+        reading = (m["reading"], colour) if colour else m["reading"]
+        sheet.add(
             m["label"], f"{m['a']:.2f}", f"{m['b']:.2f}", f"{m['difference']:+.2f}", ci, reading
         )
-    console.print(table)
+    return sheet
+
+
+def print_comparison(result: dict) -> None:
+    print_sheets([comparison_sheet(result)])
+
+
+def comparison_markdown(result: dict) -> str:
+    return markdown([comparison_sheet(result)])
+
+
+def comparison_csv(result: dict) -> str:
+    rows = [
+        [*(m[k] for k in COMPARE_FIELDS[:7]), *m["ci95"], m["significant"], m["reading"]]
+        for m in result["measures"]
+    ]
+    return csv_text(COMPARE_FIELDS, rows)
 
 
 def print_claims(claims, out_dir: Path, wall_s: float) -> None:
     console = Console()
-    table = Table(title="the paper's claims", header_style="bold", show_lines=True)
-    for col in ("#", "claim", "effect [95% CI]", "verdict"):
-        table.add_column(col)
+    columns = [Column("#"), Column("claim", "left", wrap=True)]
+    columns += [Column("effect [95% CI]", "left", wrap=True), Column("verdict", "left", wrap=True)]
+    sheet = Sheet("the paper's claims", columns)
     for c in claims:
-        table.add_row(str(c.number), c.text, c.effect, c.verdict)
-    console.print(table)
+        sheet.add(str(c.number), c.text, c.effect, c.verdict, section=True)
+    print_sheets([sheet], console)
     console.print(f"wrote {out_dir}/REPORT.md, results.csv and figures in {wall_s:.1f} s")

@@ -71,7 +71,11 @@ class Swarm:
         self.procs: list[subprocess.Popen] = []
         self.seen: set[int] = set()
 
-    def start(self, *args: str, netns: str | None = None) -> subprocess.Popen:
+    def start(
+        self, *args: str, netns: str | None = None, env: dict | None = None, stdout=None
+    ) -> subprocess.Popen:
+        """`swarm *args` in its own process group; ``env`` adds to the environment, ``stdout``
+        (a file descriptor, e.g. a pty) replaces the output file."""
         n = len(self.procs)
         # files, not pipes: nothing blocks; closed in kill_all at teardown
         out = open(self.tmp_path / f"swarm-{n}.out", "w+")  # noqa: SIM115
@@ -79,11 +83,12 @@ class Swarm:
         prefix = ["ip", "netns", "exec", netns] if netns else []  # a test host of our own
         proc = subprocess.Popen(
             [*prefix, *SWARM, *args],
-            stdout=out,
+            stdout=out if stdout is None else stdout,
             stderr=err,
             text=True,
             start_new_session=True,
             cwd=self.tmp_path,
+            env=None if env is None else {**os.environ, **env},
         )
         proc.files = (out, err)
         self.procs.append(proc)
@@ -103,8 +108,10 @@ class Swarm:
             proc.args, proc.returncode, _read(proc.files[0]), _read(proc.files[1])
         )
 
-    def run(self, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-        return self.wait(self.start(*args), timeout)
+    def run(
+        self, *args: str, timeout: float = 120, env: dict | None = None
+    ) -> subprocess.CompletedProcess:
+        return self.wait(self.start(*args, env=env), timeout)
 
     def up_json(self, *args: str, timeout: float = 120) -> dict:
         done = self.run(
