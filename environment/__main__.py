@@ -83,15 +83,15 @@ def main(argv: list[str] | None = None) -> int:
         summary = main_loop(
             args.listen, args.run_id, spec["config"], emulation, args.log, spec.get("metadata", {})
         )
-    except (ConfigError, KeyError, ValueError, OSError) as err:
-        print(f"environment: bad run description {args.spec}: {err}", file=sys.stderr)
-        return 2
+    except TimeoutError as err:  # before OSError, of which it is a subclass
+        print(f"environment: {err}", file=sys.stderr)
+        return 4
     except bus.BusError as err:
         print(f"environment: {err}", file=sys.stderr)
         return 3
-    except TimeoutError as err:
-        print(f"environment: {err}", file=sys.stderr)
-        return 4
+    except (ConfigError, KeyError, ValueError, OSError) as err:
+        print(f"environment: bad run description {args.spec}: {err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("environment: interrupted; the log is closed and readable", file=sys.stderr)
         return 130

@@ -33,6 +33,7 @@ __all__ = [
     "check_endpoint",
     "declare_fifo_subscriber",
     "declare_liveliness_subscriber",
+    "declare_ring_subscriber",
     "declare_reliable_publisher",
     "drain",
     "endpoint",
@@ -163,6 +164,17 @@ def declare_fifo_subscriber(
     if capacity < 1:
         raise ValueError(f"'capacity' must be >= 1: {capacity}")
     return FifoSubscriber(session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity)))
+
+
+def declare_ring_subscriber(
+    session: zenoh.Session, key: str, capacity: int = 10000
+) -> FifoSubscriber:
+    """A subscriber whose handler is a RingChannel: when full it drops the oldest sample
+    rather than block Zenoh's thread (a FifoChannel does). For watchers, who may lose a
+    sample but must never slow the run; drained like a FIFO (`drain`, `take_queued`)."""
+    if capacity < 1:
+        raise ValueError(f"'capacity' must be >= 1: {capacity}")
+    return FifoSubscriber(session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity)))
 
 
 def declare_liveliness_subscriber(

@@ -105,6 +105,8 @@ class EnvironmentNode:
         self._status_at = now
         body = {
             "phase": phase,
+            "run_id": self.run_id,
+            "algorithm": self.algorithm,
             "tick": self.tick,
             "alive": len(self.membership),
             "expected": self.expected,
@@ -357,7 +359,9 @@ class EnvironmentNode:
             self.journal.write_now("/summary", summary)
             self.journal.recorder.add_metadata("robots", self.membership.joined)
             self.stop_robots()
-            self.status("done", force=True, summary=summary)
+            # with the config, so a watcher from anywhere can put the oracle beside the makespan
+            log = self.journal.recorder.path
+            self.status("done", force=True, summary=summary, config=self.config, log=log)
         return summary
 
     def summary(self, cleared: bool, wall_s: float, first_tick_ns: int) -> dict:

@@ -75,6 +75,18 @@ SCHEMAS: dict[str, dict] = {
         "tick loads",
         anyOf=[{"required": ["reward"]}, {"required": ["performed"]}],
     ),
+    "swarm.Status": _object(
+        "swarm.Status",
+        "A run's progress, about 8 a second (live only, not in the log): phase (waiting, "
+        "running, done), the last tick, robots alive and expected, loads and robots per task, "
+        "message counters; done carries the summary.",
+        {"phase": {"type": "string"}, "run_id": {"type": "string"}, "tick": _INT}
+        | {"alive": _INT, "expected": _INT, "loads": _INTS, "robots_on": _INTS}
+        | {k: _INT for k in ("obs_sent", "choices_in_time", "choices_late", "choices_dropped")}
+        | {k: _INT for k in ("lost_obs", "lost_choices", "delayed", "rejected", "crashes")}
+        | {"joins": _INT, "leaves": _INT},
+        "phase tick alive expected loads",
+    ),
     "swarm.Fault": _object(
         "swarm.Fault",
         "A fault or membership event: kind (loss, delay, crash, join, leave, rejected, ...), "
@@ -94,11 +106,14 @@ def schema_name_for(topic: str) -> str:
         return "swarm.World"
     if topic == "/fault":
         return "swarm.Fault"
+    if topic == "/status":
+        return "swarm.Status"
     match = _ROBOT_TOPIC.fullmatch(topic)
     return _ROBOT_SCHEMAS[match.group(1)] if match else ANY_SCHEMA
 
 
-def _schema_body(name: str) -> bytes:
+def schema_body(name: str) -> bytes:
+    """The JSON Schema of ``name`` as the log stores it (a live Foxglove channel sends the same)."""
     schema = SCHEMAS.get(name) or _object(name, "Any JSON object.", {}, "")
     return json.dumps(schema, separators=(",", ":")).encode()
 
@@ -233,7 +248,7 @@ class Recorder:
                 return self._channel_ids[topic]
             schema_id = self._schema_ids.get(name)
             if schema_id is None:
-                schema_id = self._writer.register_schema(name, "jsonschema", _schema_body(name))
+                schema_id = self._writer.register_schema(name, "jsonschema", schema_body(name))
                 self._schema_ids[name] = schema_id
             channel_id = self._writer.register_channel(topic, "json", schema_id)
             self._channel_schemas[topic] = name

@@ -18,6 +18,7 @@ from environment.emulation import Emulation
 from environment.errors import ConfigError
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
+from orchestrator.emulate.foxglove import DEFAULT_BIND
 from robot.errors import PolicyConfigError
 from robot.policy import PolicyParams
 
@@ -214,3 +215,40 @@ def build_config(
         )
     except (ConfigError, PolicyConfigError) as err:
         raise typer.BadParameter(option_name(str(err))) from None
+
+
+_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+_HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
+
+
+def check_run_id(run_id: str) -> str:
+    if not _RUN_ID.match(run_id):
+        raise typer.BadParameter(
+            f"use letters, digits, '.', '_' or '-' (up to 64), got {run_id!r}",
+            param_hint="'--run-id'",
+        )
+    return run_id
+
+
+def parse_host_port(text: str, option: str) -> tuple[str, int]:
+    """``HOST:PORT`` (an IPv6 host in brackets) to (host, port); a usage error names ``option``."""
+    match = _HOST_PORT.match(text)
+    if match is None or int(match["port"]) > 65535:
+        raise typer.BadParameter(
+            f"expected HOST:PORT such as 127.0.0.1:7447 (port 0: any free one), got {text!r}",
+            param_hint=f"'{option}'",
+        )
+    return match["host"].strip("[]"), int(match["port"])
+
+
+FOXGLOVE_DEFAULT = DEFAULT_BIND
+FoxgloveOpt = Annotated[
+    str | None,
+    typer.Option(
+        metavar="[HOST:PORT]",
+        help="Serve the run live over the Foxglove WebSocket protocol (Foxglove, Lichtblick: "
+        f"open a connection to ws://HOST:PORT); alone: {FOXGLOVE_DEFAULT}, loopback only. "
+        "Channels and schemas as in the run's log.",
+        show_default=False,
+    ),
+]

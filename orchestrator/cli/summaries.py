@@ -49,35 +49,45 @@ def print_sim_summary(s: dict, out: Path | None = None) -> None:
         console.print(f"log written to {out}")
 
 
-def print_up_summary(s: dict) -> None:
+def print_up_summary(s: dict, title: str | None = None) -> None:
+    """The summary of an emulated run: `swarm up`'s own, or one a watcher received (any
+    field of which may be missing: it came over the bus)."""
     console = Console()
+    title = title or f"swarm up: run {s.get('run_id')}"
     if s.get("error"):
-        console.print(f"[red]swarm up: {s['error']}[/red]")
+        console.print(f"[red]{title}: {s['error']}[/red]")
         return
+
+    def g(key, digits=2) -> str:
+        return _fmt(s.get(key), digits)
+
     table = Table(show_header=True, header_style="bold")
     table.add_column("measure")
     table.add_column("value", justify="right")
     state = (
-        "cleared" if s["cleared"] else ("interrupted" if s.get("interrupted") else "not cleared")
+        "cleared"
+        if s.get("cleared")
+        else ("interrupted" if s.get("interrupted") else "not cleared")
     )
     table.add_row("result", state)
     table.add_row(
-        "makespan", f"{s['makespan']} ticks" if s["makespan"] else f"- ({s['ticks']} ticks run)"
+        "makespan", f"{g('makespan')} ticks" if s.get("makespan") else f"- ({g('ticks')} ticks run)"
     )
-    table.add_row("optimum (oracle)", f"{_fmt(s['optimum'], 0)} ticks")
-    table.add_row("ratio to optimum", _fmt(s["ratio"], 3))
-    table.add_row("ticks per second", _fmt(s["ticks_per_s"], 1))
-    table.add_row("start to first tick", f"{_fmt(s['startup_s'])} s")
-    table.add_row("robots alive at the end", str(s["alive"]))
-    table.add_row("observations sent", str(s["obs_sent"]))
+    table.add_row("optimum (oracle)", f"{g('optimum', 0)} ticks")
+    table.add_row("ratio to optimum", g("ratio", 3))
+    table.add_row("ticks per second", g("ticks_per_s", 1))
+    table.add_row("start to first tick", f"{g('startup_s')} s")
+    table.add_row("robots alive at the end", g("alive"))
+    table.add_row("observations sent", g("obs_sent"))
     table.add_row(
         "choices in time / late / dropped",
-        f"{s['choices_in_time']} / {s['choices_late']} / {s['choices_dropped']}",
+        f"{g('choices_in_time')} / {g('choices_late')} / {g('choices_dropped')}",
     )
-    table.add_row("lost (obs / choices)", f"{s['lost_obs']} / {s['lost_choices']}")
-    table.add_row("delayed messages", str(s["delayed"]))
-    table.add_row("rejected messages", str(s["rejected"]))
-    table.add_row("joins / leaves / crashes", f"{s['joins']} / {s['leaves']} / {s['crashes']}")
-    console.print(f"[bold]swarm up: run {s['run_id']}[/bold]")
+    table.add_row("lost (obs / choices)", f"{g('lost_obs')} / {g('lost_choices')}")
+    table.add_row("delayed messages", g("delayed"))
+    table.add_row("rejected messages", g("rejected"))
+    table.add_row("joins / leaves / crashes", f"{g('joins')} / {g('leaves')} / {g('crashes')}")
+    console.print(f"[bold]{title}[/bold]")
     console.print(table)
-    console.print(f"log: {s['log']}")
+    if s.get("log"):
+        console.print(f"log: {s['log']}")

@@ -12,6 +12,8 @@ import sys
 
 import typer
 
+from orchestrator.cli.options import FOXGLOVE_DEFAULT
+
 try:  # recent typer vendors click; older ones use the click package
     from typer._click import exceptions as click_errors
 except ImportError:  # pragma: no cover
@@ -32,11 +34,12 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import analyze, experiment, sim, up
+    from orchestrator.cli import analyze, experiment, sim, up, watch
 
     app.command("sim")(sim.sim)
     app.command("up")(up.up)
     app.command("robot")(up.robot)
+    app.command("watch")(watch.watch)
     app.command("analyze")(analyze.analyze)
     app.command("compare")(analyze.compare)
     app.add_typer(analyze.log_app, name="log")
@@ -46,10 +49,26 @@ def _register() -> None:
 _register()
 
 
+# options whose value may be left out ('--foxglove' alone), and the value that then stands
+OPTIONAL_VALUES = {"--foxglove": FOXGLOVE_DEFAULT}
+
+
+def with_optional_values(argv: list[str]) -> list[str]:
+    """``argv`` with the default value put after an option of OPTIONAL_VALUES given alone
+    (last, or followed by another option); Typer has no options with an optional value."""
+    out = []
+    for i, arg in enumerate(argv):
+        out.append(arg)
+        if arg in OPTIONAL_VALUES and (i + 1 == len(argv) or argv[i + 1].startswith("-")):
+            out.append(OPTIONAL_VALUES[arg])
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: run the app, print usage errors on one line."""
     # Ctrl-C / SIGINT stops a run cleanly even when started with SIGINT ignored (a background job)
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    argv = with_optional_values(sys.argv[1:] if argv is None else argv)
     try:
         result = app(args=argv, standalone_mode=False, prog_name="swarm")
     except click_errors.UsageError as err:

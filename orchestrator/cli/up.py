@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import signal
 import socket
 import sys
@@ -18,8 +17,6 @@ from environment.errors import ConfigError
 from orchestrator.cli import options as o
 
 EMU = "Emulation"
-_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
-_LISTEN = re.compile(r"^(?P<host>[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
 
 
 def _parse_delay(text: str | None) -> tuple[float, float]:
@@ -35,16 +32,6 @@ def _parse_delay(text: str | None) -> tuple[float, float]:
             param_hint="'--delay-ms'",
         ) from None
     return parts[0], parts[1] if len(parts) == 2 else 0.0
-
-
-def _parse_listen(text: str) -> tuple[str, int]:
-    match = _LISTEN.match(text)
-    if match is None or int(match["port"]) > 65535:
-        raise typer.BadParameter(
-            f"expected HOST:PORT such as 127.0.0.1:7447 (port 0: any free one), got {text!r}",
-            param_hint="'--listen'",
-        )
-    return match["host"], int(match["port"])
 
 
 LeaseOpt = Annotated[
@@ -146,6 +133,7 @@ def up(
         ),
     ] = 60.0,
     lease_ms: LeaseOpt = None,
+    foxglove: o.FoxgloveOpt = None,
     quiet: Annotated[bool, typer.Option(help="No live progress display.")] = False,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
@@ -173,13 +161,9 @@ def up(
         )
     except ConfigError as err:
         raise typer.BadParameter(o.option_name(str(err))) from None
-    run_id = run_id or time.strftime("%Y%m%d-%H%M%S") + f"-s{seed}"
-    if not _RUN_ID.match(run_id):
-        raise typer.BadParameter(
-            f"use letters, digits, '.', '_' or '-' (up to 64), got {run_id!r}",
-            param_hint="'--run-id'",
-        )
-    host, port = _parse_listen(listen)
+    run_id = o.check_run_id(run_id or time.strftime("%Y%m%d-%H%M%S") + f"-s{seed}")
+    host, port = o.parse_host_port(listen, "--listen")
+    serve = None if foxglove is None else o.parse_host_port(foxglove, "--foxglove")
     spawn = robots if spawn is None else spawn
     if spawn > robots:
         raise typer.BadParameter(
@@ -193,18 +177,23 @@ def up(
             f"{log_path} exists already; pick another --run-id or --log-dir",
             param_hint="'--run-id'",
         )
+    from orchestrator.emulate.foxglove import FoxgloveError
     from orchestrator.emulate.run import run_emulation
 
-    summary = run_emulation(
-        cfg,
-        emu,
-        run_id=run_id,
-        host=host,
-        port=port,
-        spawn=spawn,
-        log_path=log_path,
-        live=not quiet and not json_out,
-    )
+    try:
+        summary = run_emulation(
+            cfg,
+            emu,
+            run_id=run_id,
+            host=host,
+            port=port,
+            spawn=spawn,
+            log_path=log_path,
+            live=not quiet and not json_out,
+            foxglove=serve,
+        )
+    except FoxgloveError as err:
+        raise typer.BadParameter(str(err), param_hint="'--foxglove'") from None
     if json_out:
         print(json.dumps(summary))
     else:

@@ -6,11 +6,11 @@ other client, and stops everything (the environment decides nothing for it).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
 import socket
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -18,6 +18,7 @@ from pathlib import Path
 from environment import bus
 from environment.emulation import Emulation
 from orchestrator.config import RunConfig
+from orchestrator.emulate.follow import POLL_S, LiveView, optimum_of
 from orchestrator.emulate.launch import EnvironmentProcess, RobotFleet, send_signal
 from orchestrator.provenance import versions
 
@@ -32,8 +33,11 @@ def run_emulation(
     spawn: int,
     log_path: Path,
     live: bool,
+    foxglove: tuple[str, int] | None = None,
+    say=lambda text: print(text, file=sys.stderr, flush=True),
 ) -> dict:
-    """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary."""
+    """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary; with
+    ``foxglove`` (host, port), serve it live over the Foxglove WebSocket protocol too."""
     started_ns = time.time_ns()
     if port == 0:
         port = bus.free_tcp_port() if host in ("127.0.0.1", "localhost") else 7447
@@ -53,6 +57,12 @@ def run_emulation(
         "started_ns": started_ns,
     }
     spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata}
+    bridge = None
+    if foxglove is not None:  # before any process: a port in use then costs nothing
+        from orchestrator.emulate.foxglove import FoxgloveBridge
+
+        bridge = FoxgloveBridge(*foxglove, run_id)
+        say(f"swarm up: Foxglove WebSocket at {bridge.url}")
     with tempfile.NamedTemporaryFile("w", suffix=".json", prefix="swarm-spec-", delete=False) as f:
         json.dump(spec, f)
     env = EnvironmentProcess(listen, run_id, f.name, str(log_path))
@@ -63,8 +73,15 @@ def run_emulation(
         fleet.start(range(spawn))
         from orchestrator.emulate.live import Watcher
 
-        watcher = Watcher(connect, run_id, hub_alive=lambda: env.poll() is None)
-        _watch(env, watcher, run_id, cfg, live)
+        watcher = Watcher(
+            connect,
+            run_id,
+            hub_alive=lambda: env.poll() is None,
+            worlds=foxglove is not None,
+            robots=foxglove is not None,
+        )
+        watcher.top_load = max(cfg.world.loads, default=1)
+        _watch(env, watcher, bridge, run_id, live)
     except bus.BusError:
         pass  # the environment died before its hub was up: its own error says why
     except KeyboardInterrupt:
@@ -74,6 +91,8 @@ def run_emulation(
         signal.signal(
             signal.SIGINT, signal.SIG_IGN
         )  # a second Ctrl-C must not cut the cleanup short
+        if bridge is not None:
+            bridge.close()
         if watcher is not None:
             watcher.close()
         code = env.finish(timeout_s=30.0)
@@ -86,37 +105,23 @@ def run_emulation(
     summary["startup_s"] = (
         (summary["first_tick_ns"] - started_ns) / 1e9 if summary.get("first_tick_ns") else None
     )
-    summary.update(_optimum(cfg, summary))
+    summary.update(optimum_of(cfg, summary))
     return summary
 
 
-def _watch(env: EnvironmentProcess, watcher, run_id: str, cfg: RunConfig, live: bool) -> None:
-    """Until the environment exits: nothing, or a live view of the latest world and status."""
-    if not live:
+def _watch(env: EnvironmentProcess, watcher, bridge, run_id: str, live: bool) -> None:
+    """Until the environment exits: the live view (if any) and the Foxglove feed (if any)."""
+    view = LiveView(f"swarm up — run {run_id}", "starting the environment...") if live else None
+    try:
         while env.poll() is None:
-            time.sleep(0.1)
-        return
-    from rich.live import Live
-
-    from orchestrator.emulate.live import render
-
-    initial = list(cfg.world.loads)
-    with Live(render(run_id, None, 0.0, initial), refresh_per_second=8) as view:
-        while env.poll() is None:
-            status = watcher.get("status")
-            rate = watcher.tick_rate(status["tick"]) if status else 0.0
-            view.update(render(run_id, status, rate, initial))
-            time.sleep(0.125)
-
-
-def _optimum(cfg: RunConfig, summary: dict) -> dict:
-    """The oracle's makespan on the same arrivals (it is optimal, so it clears by our makespan)."""
-    from orchestrator.sim import simulate
-
-    makespan = summary.get("makespan")
-    if not makespan:
-        return {"optimum": None, "ratio": None}  # a run that did not clear has no ratio
-    world = dataclasses.replace(cfg.world, max_ticks=makespan)
-    oracle = simulate(cfg.with_(algorithm="oracle", runs=1, world=world))
-    best = float(oracle.makespan[0]) if oracle.cleared[0] else None
-    return {"optimum": best, "ratio": makespan / best if best else None}
+            update = watcher.poll()
+            if bridge is not None:
+                bridge.feed(update)
+            if view is not None:
+                view.show(watcher, update)
+            time.sleep(POLL_S)
+        if bridge is not None:  # the last world and the done status, to Foxglove too
+            bridge.feed(watcher.poll())
+    finally:
+        if view is not None:
+            view.close()
