@@ -44,6 +44,8 @@ class LiveView:
 
     def close(self) -> None:
         self.live.stop()
+        if not self.live.console.is_terminal:
+            self.live.console.line()  # rich leaves the last frame of a pipe without its newline
 
 
 class LinesView:

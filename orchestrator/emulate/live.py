@@ -173,13 +173,14 @@ def _connect(connect: str, hub_alive, timeout_s: float):
                 raise
 
 
-def _fault_line(f: dict) -> str:
+def _fault_line(f: dict, width: int = 72) -> str:
+    """One fault on one line (cut, not wrapped: the view must keep its height)."""
     who = "" if f.get("robot") is None else f" robot {f['robot']}"
     detail = f.get("detail")
     what = ""
     if isinstance(detail, dict):
-        what = ", ".join(f"{k} {v}" for k, v in list(detail.items())[:3] if k != "state")
-    return f"tick {f['tick']}: {f['kind']}{who}" + (f" ({what})" if what else "")[:60]
+        what = ", ".join(f"{k} {v}" for k, v in detail.items() if k not in ("key", "state"))
+    return (f"tick {f['tick']}: {f['kind']}{who}" + (f" ({what})" if what else ""))[:width]
 
 
 def render(title: str, watcher: Watcher, rate: float, waiting: str = "starting...") -> Group:
