@@ -19,6 +19,7 @@ from environment.recorder import schema_body, schema_name_for
 
 DEFAULT_PORT = 8765  # Foxglove's own default
 DEFAULT_BIND = f"127.0.0.1:{DEFAULT_PORT}"
+LINGER_S = 0.5  # what clients may still be sent when the run ends
 MAX_ADVERTISED_ROBOTS = 1000  # robots with higher ids get theirs when they first decide
 
 
@@ -85,4 +86,6 @@ class FoxgloveBridge:
                 self._channel(records.robot_topic(robot, "state"))
 
     def close(self) -> None:
+        # the server sends from its own queues; stopping at once would drop the last ticks
+        time.sleep(LINGER_S)
         self.server.stop()

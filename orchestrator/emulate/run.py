@@ -109,6 +109,9 @@ def run_emulation(
     return summary
 
 
+LAST_STATUS_S = 2.0  # how long the environment's last messages may trail its exit
+
+
 def _watch(env: EnvironmentProcess, watcher, bridge, run_id: str, live: bool) -> None:
     """Until the environment exits: the live view (if any) and the Foxglove feed (if any)."""
     view = LiveView(f"swarm up — run {run_id}", "starting the environment...") if live else None
@@ -120,8 +123,13 @@ def _watch(env: EnvironmentProcess, watcher, bridge, run_id: str, live: bool) ->
             if view is not None:
                 view.show(watcher, update)
             time.sleep(POLL_S)
-        if bridge is not None:  # the last world and the done status, to Foxglove too
-            bridge.feed(watcher.poll())
+        if bridge is not None:  # the last worlds and the done status, to Foxglove too
+            deadline = time.monotonic() + LAST_STATUS_S
+            while time.monotonic() < deadline:
+                bridge.feed(watcher.poll())
+                if (watcher.status or {}).get("phase") == "done":
+                    break
+                time.sleep(POLL_S / 4)
     finally:
         if view is not None:
             view.close()
