@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.analysis.logread import TornLogWarning, iter_messages
+from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages
 
 SWARM = [sys.executable, "-m", "orchestrator.cli"]
 
@@ -46,7 +46,10 @@ def live_worlds(path: Path) -> list[dict]:
         return []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TornLogWarning)
-        return [m.data for m in iter_messages(path, topics="/world")]
+        try:
+            return [m.data for m in iter_messages(path, topics="/world")]
+        except LogError:  # created a moment ago, its header not written yet
+            return []
 
 
 def _alive(pid: int) -> bool:
