@@ -86,6 +86,9 @@ class EnvironmentNode:
             return
         body = {
             "phase": phase,
+            "run_id": self.run_id,
+            "algorithm": self.config["algorithm"],
+            "state_name": self.state_name,
             "tick": self.tick,
             "alive": len(self.membership),
             "expected": self.expected,
@@ -348,7 +351,9 @@ class EnvironmentNode:
             self.journal.recorder.add_metadata("robots", self.membership.record())
             self.journal.seal(summary, self.signer)
             self.stop_robots()
-            self.status("done", force=True, summary=summary)
+            # with the config, so a watcher from anywhere can put the oracle beside the makespan
+            log = self.journal.recorder.path
+            self.status("done", force=True, summary=summary, config=self.config, log=log)
         return summary
 
     def summary(self, cleared: bool, wall_s: float, first_tick_ns: int) -> dict:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.analysis.logread import TornLogWarning, iter_messages
+from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages
 
 SWARM = [sys.executable, "-m", "orchestrator.cli"]
 
@@ -46,7 +46,10 @@ def live_worlds(path: Path) -> list[dict]:
         return []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TornLogWarning)
-        return [m.data for m in iter_messages(path, topics="/world")]
+        try:
+            return [m.data for m in iter_messages(path, topics="/world")]
+        except LogError:  # created a moment ago, its header not written yet
+            return []
 
 
 def _alive(pid: int) -> bool:
@@ -72,7 +75,11 @@ class Swarm:
         self.procs: list[subprocess.Popen] = []
         self.seen: set[int] = set()
 
-    def start(self, *args: str, netns: str | None = None) -> subprocess.Popen:
+    def start(
+        self, *args: str, netns: str | None = None, env: dict | None = None, stdout=None
+    ) -> subprocess.Popen:
+        """`swarm *args` in its own process group; ``env`` adds to the environment, ``stdout``
+        (a file descriptor, e.g. a pty) replaces the output file."""
         n = len(list(self.tmp_path.glob("swarm-*.out")))  # two Swarms may share tmp_path
         # files, not pipes: nothing blocks; closed in kill_all at teardown
         out = open(self.tmp_path / f"swarm-{n}.out", "w+")  # noqa: SIM115
@@ -80,11 +87,12 @@ class Swarm:
         prefix = ["ip", "netns", "exec", netns] if netns else []  # a test host of our own
         proc = subprocess.Popen(
             [*prefix, *self.command, *args],
-            stdout=out,
+            stdout=out if stdout is None else stdout,
             stderr=err,
             text=True,
             start_new_session=True,
             cwd=self.tmp_path,
+            env=None if env is None else {**os.environ, **env},
         )
         proc.files = (out, err)
         self.procs.append(proc)
@@ -104,8 +112,10 @@ class Swarm:
             proc.args, proc.returncode, _read(proc.files[0]), _read(proc.files[1])
         )
 
-    def run(self, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-        return self.wait(self.start(*args), timeout)
+    def run(
+        self, *args: str, timeout: float = 120, env: dict | None = None
+    ) -> subprocess.CompletedProcess:
+        return self.wait(self.start(*args, env=env), timeout)
 
     def up_json(self, *args: str, timeout: float = 120) -> dict:
         done = self.run(

@@ -131,13 +131,20 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
             (f"swarm/{RUN}/to/*/kill", wire.Kill(99, tick).encode()),
             (f"swarm/{RUN}/to/*/control", wire.Control(99, "stop", "forged").encode()),
             (f"swarm/{RUN}/to/*/control", _pack(command="stop", reason="old format")),
-            (wire.to_robot_key(RUN, 1, "obs"), wire.Obs(10**9, 1, [0.0] * 4, -1, -1, 0, -1).encode()),
+            (
+                wire.to_robot_key(RUN, 1, "obs"),
+                wire.Obs(10**9, 1, [0.0] * 4, -1, -1, 0, -1).encode(),
+            ),
         ]
         for key, payload in attacks:
             s.put(key, payload, congestion_control=BLOCK)
         flood = 30_000
         for i in range(flood):
-            s.put(wire.robot_key(RUN, 1, "choice"), b"\xc1" + i.to_bytes(4, "big"))
+            s.put(  # BLOCK: every one of them reaches the hub (DROP would shed some)
+                wire.robot_key(RUN, 1, "choice"),
+                b"\xc1" + i.to_bytes(4, "big"),
+                congestion_control=BLOCK,
+            )
         done = swarm.wait(up, timeout=180)
     finally:
         for sub in subs:
