@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -32,6 +33,12 @@ def watch(
         float,
         typer.Option(min=0.1, help="How long to wait for the hub and the run to appear."),
     ] = 300.0,
+    pki_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--pki", help="A secure run: connect over tls/ with the watcher's certificate there."
+        ),
+    ] = None,
 ) -> None:
     """Watch a run live (loads, robots per task, tick rate, membership, messages, faults) until
     it ends, then print its summary; started before the run, it waits for it."""
@@ -42,6 +49,20 @@ def watch(
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--connect'") from None
     o.check_run_id(run_id)
+    tls = None
+    if pki_dir is not None:
+        from environment import pki
+        from environment.errors import PkiError
+
+        try:
+            tls = pki.files(pki_dir, "watcher")
+        except PkiError as err:
+            raise typer.BadParameter(str(err), param_hint="'--pki'") from None
+        if not connect.startswith("tls/"):
+            raise typer.BadParameter(
+                f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
+                param_hint="'--connect'",
+            )
     serve = None if foxglove is None else o.parse_host_port(foxglove, "--foxglove")
     from rich.console import Console
 
@@ -55,7 +76,7 @@ def watch(
     else:
         view = f.LinesView(run_id)
     try:
-        outcome = f.follow(connect, run_id, view, wait_s=wait_s, foxglove=serve)
+        outcome = f.follow(connect, run_id, view, wait_s=wait_s, foxglove=serve, tls=tls)
     except FoxgloveError as err:
         raise typer.BadParameter(str(err), param_hint="'--foxglove'") from None
     if outcome.error:

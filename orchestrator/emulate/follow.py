@@ -117,14 +117,19 @@ def follow(
     *,
     wait_s: float,
     foxglove: tuple[str, int] | None = None,
+    tls=None,
     say=lambda text: print(text, file=sys.stderr, flush=True),
 ) -> Outcome:
-    """Watch run ``run_id`` through the hub at ``connect`` until it ends; ``view`` draws it."""
+    """Watch run ``run_id`` through the hub at ``connect`` until it ends; ``view`` draws it.
+
+    ``tls``: the watcher's certificate, for a secure run (which then shows no robot states:
+    the watcher may read only the world, faults and status)."""
     started = time.monotonic()
     say(f"swarm watch: waiting for run {run_id} at {connect} (for up to {wait_s:g} s)")
     try:
+        robots = bool(foxglove) and tls is None
         watcher = Watcher(
-            connect, run_id, timeout_s=wait_s, worlds=bool(foxglove), robots=bool(foxglove)
+            connect, run_id, timeout_s=wait_s, worlds=bool(foxglove), robots=robots, tls=tls
         )
     except bus.BusError:
         return Outcome(

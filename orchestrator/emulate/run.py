@@ -79,7 +79,7 @@ def run_emulation(
             run_id,
             hub_alive=lambda: env.poll() is None,
             worlds=foxglove is not None,
-            robots=foxglove is not None,
+            robots=foxglove is not None and emu.pki_dir is None,  # the watcher may not read robots
             tls=None if emu.pki_dir is None else pki.files(emu.pki_dir, "watcher"),
         )
         watcher.top_load = max(cfg.world.loads, default=1)

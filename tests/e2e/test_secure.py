@@ -111,6 +111,10 @@ def test_a_secure_run_admits_only_its_robots_each_as_itself(swarm, tmp_path):
             assert time.monotonic() < deadline and up.poll() is None, f"never saw {what}"
             time.sleep(0.05)
 
+    watching = swarm.start(
+        *("watch", "--connect", endpoint, "--run-id", RUN, "--json"),
+        *("--pki", str(tmp_path / "pk"), "--wait-s", "60"),
+    )
     try:
         wait(lambda: got["status"], "the hub waiting for robot 4")
         attack()  # while the hub waits: robot 4's place is free
@@ -128,6 +132,9 @@ def test_a_secure_run_admits_only_its_robots_each_as_itself(swarm, tmp_path):
         for session in (r3, watcher, *talkers):
             session.close()
     assert swarm.wait(late, timeout=30).returncode == 0
+    watched = swarm.wait(watching, timeout=60)  # `swarm watch --pki`: the watcher's certificate
+    assert watched.returncode == 0, watched.stderr[-2000:]
+    assert json.loads(watched.stdout.strip().splitlines()[-1])["phase"] == "done"
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert summary["cleared"] and summary["alive"] == 5 and summary["joins"] == 5
