@@ -11,22 +11,28 @@ from __future__ import annotations
 import numpy as np
 
 
-def assign(loads: np.ndarray, rates: np.ndarray) -> np.ndarray:
+def assign(loads: np.ndarray, rates: np.ndarray, available: np.ndarray | None = None) -> np.ndarray:
     """Choices (..., N) (-1 idle) covering as much of ``loads`` (..., K) as robots allow.
 
-    ``rates``: (N, K) integer work rates (ones for unit work).
+    ``rates``: (N, K) integer work rates (ones for unit work). ``available`` (..., N):
+    the robots it may use this tick (a fault-aware optimum: alive, not cut off, and
+    whose round trip survived); all when None.
     """
     loads = np.asarray(loads, dtype=np.int64)
     n_robots, n_tasks = rates.shape
     choice = np.full(loads.shape[:-1] + (n_robots,), -1, dtype=np.int64)
+    if available is not None:
+        choice[~available] = -2  # taken by nothing: marked unfree, and idle at the end
     for j in range(n_tasks):
         order = np.argsort(-rates[:, j], kind="stable")
         rate = rates[order, j]
-        free = choice[..., order] < 0
+        free = choice[..., order] == -1  # -2: not available this tick
         contribution = np.where(free, rate, 0)
         before = np.cumsum(contribution, axis=-1) - contribution
         take = free & (rate > 0) & (before < loads[..., j : j + 1])
         taken = choice[..., order]
         taken[take] = j
         choice[..., order] = taken
+    if available is not None:
+        choice[choice == -2] = -1
     return choice

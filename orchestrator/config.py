@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from environment.errors import ConfigError
+from environment.faults import FaultModel
 from environment.world import WorldParams
 from robot.registry import PolicySpec, legacy_policy
 
@@ -30,6 +31,7 @@ class RunConfig:
     runs: int = 1
     seed: int = 0
     work_rates: tuple[tuple[int, ...], ...] | None = None  # rows cycled over robots
+    faults: FaultModel = field(default_factory=FaultModel)  # shared by simulator and emulator
 
     def __post_init__(self) -> None:
         if self.algorithm not in (self.policy.name, ORACLE):
@@ -79,6 +81,7 @@ class RunConfig:
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         out["world"] = dataclasses.asdict(self.world)
         out["policy"] = self.policy.to_dict()
+        out["faults"] = self.faults.to_dict()
         return out
 
     @classmethod
@@ -88,7 +91,8 @@ class RunConfig:
         a log without its plug-in)."""
         data = dict(data)
         world = WorldParams(**data.pop("world"))
+        faults = FaultModel.from_dict(data.pop("faults", None) or {})  # none before issue 10
         policy = data.pop("policy")
         if isinstance(policy, dict) and "name" not in policy:  # before the policy contract
             policy = legacy_policy(policy)
-        return cls(world=world, policy=PolicySpec.from_dict(policy, strict), **data)
+        return cls(world=world, policy=PolicySpec.from_dict(policy, strict), faults=faults, **data)

@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+from environment.faults import FaultModel
+from orchestrator.cli import fault_options as f
 from orchestrator.cli import options as o
 from orchestrator.sim import simulate
 from orchestrator.sim.summary import sim_summary
@@ -33,6 +35,12 @@ def sim(
     work_rates: o.WorkRatesOpt = None,
     param: o.ParamOpt = None,
     param_file: o.ParamFileOpt = None,
+    loss: f.LossOpt = None,
+    burst: f.BurstOpt = None,
+    partition: f.PartitionOpt = None,
+    crash: f.CrashOpt = None,
+    restart: f.RestartOpt = None,
+    faults_file: f.FaultsFileOpt = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -45,6 +53,8 @@ def sim(
 ) -> None:
     """Run R independent repetitions, vectorised over robots and runs, and summarise them."""
     cfg = o.build_config(runs=runs, **o.model_options(locals()))
+    model, _ = f.build_faults(**f.fault_options(locals()))
+    cfg = cfg.with_(faults=model)
     if out is not None and runs != 1:
         raise typer.BadParameter(
             f"writes one run; use it with --runs 1 (got --runs {runs})", param_hint="'--out'"
@@ -57,8 +67,10 @@ def sim(
     else:
         result = simulate(cfg)
     elapsed = time.perf_counter() - started
-    optimum = result if cfg.oracle else simulate(cfg.with_(algorithm="oracle"))
-    summary = sim_summary(result, optimum)
+    clean = cfg.with_(algorithm="oracle", faults=FaultModel())
+    optimum = result if cfg.oracle and not model.any else simulate(clean)
+    aware = simulate(cfg.with_(algorithm="oracle")) if model.any else None
+    summary = sim_summary(result, optimum, aware)
     summary["wall_s"] = elapsed
     if json_out:
         print(json.dumps(summary))

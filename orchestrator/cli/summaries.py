@@ -39,6 +39,9 @@ def print_sim_summary(s: dict, out: Path | None = None) -> None:
     table.add_row("makespan min / max", f"{_fmt(m['min'], 0)} / {_fmt(m['max'], 0)}")
     table.add_row("optimum (oracle)", f"{_fmt(s['optimum'])} ticks")
     table.add_row("ratio to optimum", _fmt(s["ratio"], 3))
+    if s.get("optimum_faults") is not None:
+        table.add_row("optimum with the same faults", f"{_fmt(s['optimum_faults'])} ticks")
+        table.add_row("ratio to it (allocation)", _fmt(s["ratio_faults"], 3))
     table.add_row("work robot-ticks", _fmt(s["work_ticks"], 1))
     table.add_row("wasted robot-ticks", _fmt(s["wasted_ticks"], 1))
     table.add_row("idle robot-ticks", _fmt(s["idle_ticks"], 1))

@@ -16,6 +16,7 @@ import numpy as np
 from environment import oracle, streams, world
 from environment.streams import Purpose
 from orchestrator.config import ORACLE, RunConfig
+from orchestrator.sim.faults import BatchFaults
 from orchestrator.sim.workers import shared_zeros
 from robot.errors import PolicyLoadError
 from robot.policy import Feedback, RobotKeys
@@ -121,6 +122,7 @@ class Runs:
                 "provides it to simulate it"
             )
         self.N, self.K = first.robots, first.world.n_tasks
+        self.faults = first.faults  # the same model for every configuration of a batch
         self.rates = first.rates()
         self.oracle_rates = (
             np.ones((self.N, self.K), np.int64) if self.rates is None else self.rates
@@ -173,6 +175,14 @@ class Chunk:
             check_state(runs.spec.name, "initial_state", state, shape)
         self.state = task_major(state)
         self.keys.robot = self.keys.robot.without_init()  # spent: let it go
+        self.faults = None
+        if runs.faults.any:
+            self.faults = BatchFaults(runs.faults, runs.segments(rows), runs.N)
+            self.now = self.faults.advance(0)  # the faults of the tick about to be stepped
+            fresh = runs.faults.restart == "fresh" and any(
+                c.restart_after for c in runs.faults.crashes
+            )
+            self.initial = state.copy() if fresh else None  # what a fresh restart starts from
         self.loads = runs.loads0[rows].copy()
         self.noise = runs.noise[rows]
         self.rates0, self.decay = runs.rates0[rows], runs.decay[rows, None]
@@ -186,6 +196,9 @@ class Chunk:
 
     def step(self, tick: int) -> None:
         runs = self.runs
+        faults = self.now if self.faults is not None else None
+        if faults is not None and self.initial is not None and faults.restarted.any():
+            self.state[faults.restarted] = self.initial[faults.restarted]  # a fresh process
         if tick <= self.last_arrival.max(initial=-1):
             rates = world.decayed_rates(self.rates0, self.decay, tick)
             arrived = streams.poisson(self.keys.arrival, tick, rates)
@@ -196,7 +209,8 @@ class Chunk:
         feedback = None
         if runs.algorithm == ORACLE:
             stimulus = None
-            choice = oracle.assign(loads, runs.oracle_rates)
+            available = None if faults is None else faults.counts  # a fault-aware optimum
+            choice = oracle.assign(loads, runs.oracle_rates, available)
             work = world.apply_work(loads, choice, runs.rates)
         else:
             noise = self.noise[0] if (self.noise == self.noise[0]).all() else self.noise
@@ -204,6 +218,8 @@ class Chunk:
             pol, params = runs.policy, runs.params
             choice = pol.choose_task(params, self.state, stimulus, self.keys.robot, tick)
             check_choice(runs.spec.name, choice, self.state.shape[:-1], runs.K)
+            if faults is not None:  # only the choices that arrived count; the others idle
+                choice = np.where(faults.counts, choice, -1)
             work = world.apply_work(loads, choice, runs.rates)
 
             def reward(stimulus=stimulus, choice=choice, on=work.robots_on):
@@ -213,15 +229,25 @@ class Chunk:
             state = pol.learn(params, self.state, feedback)
             if state is not self.state:
                 check_state(runs.spec.name, "learn", state, self.state.shape)
-                self.state = state
-        self._tally(choice, work)
+            if faults is not None:
+                # A robot learns from this tick when the next observation, which carries the
+                # feedback, reaches it: it was a member now, and it decides next tick.
+                self.now = self.faults.advance(tick + 1)
+                if state is not self.state:
+                    np.copyto(
+                        state, self.state, where=~(faults.alive & self.now.decides)[..., None]
+                    )
+            self.state = state
+        if faults is not None and runs.algorithm == ORACLE:
+            self.now = self.faults.advance(tick + 1)
+        self._tally(choice, work, faults)
         self.loads = work.loads
         if self.logged:
             self.record = record(
                 tick, arrived, runs.K, work, stimulus, choice, feedback, self.state
             )
 
-    def _tally(self, choice: np.ndarray, work: world.Work) -> None:
+    def _tally(self, choice: np.ndarray, work: world.Work, faults=None) -> None:
         """Work, waste, idleness and switches of this tick, for the runs not cleared yet."""
         small = world.small_index(choice, self.runs.K)
         busy = work.robots_on.sum(axis=-1)
@@ -230,8 +256,9 @@ class Chunk:
         switched &= small >= 0
         switched &= last >= 0
         switches = np.add.reduce(switched, axis=-1, dtype=np.int64)
+        members = self.runs.N if faults is None else faults.alive.sum(axis=-1)
         for row, value in zip(
-            self.stats, (busy - work.wasted, work.wasted, self.runs.N - busy, switches), strict=True
+            self.stats, (busy - work.wasted, work.wasted, members - busy, switches), strict=True
         ):
             row += value * self.active
         idle = small < 0  # keep the last task through idle ticks: last = idle ? last : choice
@@ -262,6 +289,11 @@ class Chunk:
         self.last_task, self.stats = self.last_task[keep], self.stats[:, keep]
         self.state = task_major(self.state[keep])
         self.keys.keep(keep)
+        if self.faults is not None:
+            self.faults.keep(keep)
+            self.now = self.now.take(keep)
+            if self.initial is not None:
+                self.initial = self.initial[keep]
 
 
 def check_choice(name: str, choice, shape: tuple[int, ...], n_tasks: int) -> None:

@@ -8,11 +8,23 @@ from orchestrator.sim import SimResult
 from orchestrator.stats import summarize
 
 
-def sim_summary(result: SimResult, optimum: SimResult) -> dict:
-    """One JSON-ready dict. Makespans of runs that did not clear count as ``max_ticks``."""
+def sim_summary(result: SimResult, optimum: SimResult, aware: SimResult | None = None) -> dict:
+    """One JSON-ready dict. Makespans of runs that did not clear count as ``max_ticks``.
+
+    ``optimum``: the oracle without faults; ``aware``: the oracle with the run's faults
+    (the same workforce each tick), when there are any: the ratio to it is the
+    allocation's own efficiency, the ratio to ``optimum`` mixes in the capacity lost."""
     cfg = result.config
     makespan = summarize(result.makespan)
     best = float(np.mean(optimum.makespan))
+    faults = {}
+    if aware is not None:
+        fair = float(np.mean(aware.makespan))
+        faults = {
+            "faults": cfg.faults.to_dict(),
+            "optimum_faults": fair,
+            "ratio_faults": makespan["mean"] / fair if fair > 0 else None,
+        }
     return {
         "algorithm": cfg.algorithm,
         "selection": cfg.policy.get("selection"),
@@ -33,4 +45,5 @@ def sim_summary(result: SimResult, optimum: SimResult) -> dict:
         "switches_per_robot": float(np.mean(result.switches_per_robot)),
         "decisions": result.decisions,
         "seed": cfg.seed,
+        **faults,
     }

@@ -1,0 +1,143 @@
+"""The fault options `swarm sim`, `swarm up` and `swarm experiment` share, and the TOML scenario file.
+
+    --loss P [--burst B]  --partition SPEC@T1-T2 (repeatable)  --crash K@T[+D] (repeatable)
+    --restart fresh|keep  --faults FILE.toml
+
+A scenario file names a schedule with the same keys (``loss``, ``burst``,
+``partition = ["0-9@100-150"]``, ``crash = ["3@50+20"]``, ``restart``, and an
+optional ``name``); options given on the command line override it. The result
+is a :class:`environment.faults.FaultModel`, part of the run's configuration.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from environment.errors import ConfigError
+from environment.faults import Crash, FaultModel, Partition
+
+FAULTS = "Faults (simulator and emulator alike)"
+
+LossOpt = Annotated[
+    float | None,
+    typer.Option(
+        min=0.0,
+        max=0.99,
+        help="Probability that each observation, and each choice, is lost (per link direction).",
+        rich_help_panel=FAULTS,
+    ),
+]
+BurstOpt = Annotated[
+    float | None,
+    typer.Option(
+        min=1.0,
+        help="Bursty loss: mean loss run in ticks (a Gilbert-Elliott chain per robot); "
+        "without it, losses are independent.",
+        rich_help_panel=FAULTS,
+    ),
+]
+PartitionOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="SPEC@T1-T2: robots SPEC (0-9, 3,5,7, or 30% chosen by the seed) exchange nothing "
+        "with the environment in ticks [T1, T2). Repeatable.",
+        rich_help_panel=FAULTS,
+    ),
+]
+CrashOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="K@T[+D]: K robots (chosen by the seed) die at tick T; with +D they come back D "
+        "ticks later as new processes. Repeatable.",
+        rich_help_panel=FAULTS,
+    ),
+]
+RestartOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="What a restarted robot starts from: fresh (its initial state) or keep (the state "
+        "it had).",
+        rich_help_panel=FAULTS,
+    ),
+]
+FaultsFileOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--faults",
+        help="A TOML scenario: loss, burst, partition, crash, restart (the options override it).",
+        rich_help_panel=FAULTS,
+    ),
+]
+
+FAULT_OPTIONS = ("loss", "burst", "partition", "crash", "restart", "faults_file")
+
+
+def fault_options(values: dict) -> dict:
+    """The fault options among a command's parameters (pass it ``locals()``)."""
+    return {name: values[name] for name in FAULT_OPTIONS}
+
+
+def build_faults(
+    *,
+    loss: float | None,
+    burst: float | None,
+    partition: list[str] | None,
+    crash: list[str] | None,
+    restart: str | None,
+    faults_file: Path | None,
+) -> tuple[FaultModel, dict | None]:
+    """The run's fault model, and the scenario file's contents (for the log); usage errors
+    name the option."""
+    scenario = read_scenario(faults_file)
+    spec = {k: v for k, v in scenario.items() if k != "name"}
+    given = {"loss": loss, "burst": burst, "partition": partition, "crash": crash}
+    spec.update({k: v for k, v in given.items() if v is not None})
+    if restart is not None:
+        spec["restart"] = restart
+    unknown = sorted(set(spec) - {"loss", "burst", "partition", "crash", "restart"})
+    if unknown:
+        raise typer.BadParameter(
+            f"unknown keys {unknown} in {faults_file}: use loss, burst, partition, crash, "
+            "restart (and name)",
+            param_hint="'--faults'",
+        )
+    try:
+        model = FaultModel(
+            loss=float(spec.get("loss", 0.0)),
+            burst=None if spec.get("burst") is None else float(spec["burst"]),
+            partitions=tuple(Partition.parse(str(p)) for p in _listed(spec.get("partition"))),
+            crashes=tuple(Crash.parse(str(c)) for c in _listed(spec.get("crash"))),
+            restart=str(spec.get("restart", "fresh")),
+        )
+    except ConfigError as err:
+        text = str(err)
+        names = ("partition", "crash", "restart", "burst", "loss")
+        hint = next((f"'--{k}'" for k in names if f"'{k}'" in text), "'--faults'")
+        raise typer.BadParameter(text, param_hint=hint) from None
+    except (TypeError, ValueError) as err:
+        raise typer.BadParameter(f"{faults_file}: {err}", param_hint="'--faults'") from None
+    return model, (scenario or None)
+
+
+def _listed(value) -> list:
+    if value is None:
+        return []
+    return list(value) if isinstance(value, list | tuple) else [value]
+
+
+def read_scenario(path: Path | None) -> dict:
+    if path is None:
+        return {}
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except OSError as err:
+        raise typer.BadParameter(
+            f"cannot read {path}: {err.strerror}", param_hint="'--faults'"
+        ) from None
+    except tomllib.TOMLDecodeError as err:
+        raise typer.BadParameter(f"{path} is not TOML: {err}", param_hint="'--faults'") from None

@@ -1,0 +1,90 @@
+"""The fault schedule of a batch of runs, tick by tick: who is alive, cut off, or lost a message.
+
+The same schedule as the environment process computes for run 0
+(``environment.faults``): at the start of tick t the robots whose restart is due
+come back, then the crashes of t kill robots among those alive, then the
+partitions of t cut robots off, then each link direction loses its message or
+not. A robot *decides* at t when it is alive, not cut off and its observation
+arrived; its choice *counts* when its choice arrived too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from environment.faults import FaultModel, Links, crash_victims, link_keys, partition_members
+
+
+@dataclass
+class TickFaults:
+    """One tick's faults for some runs: (R, N) masks."""
+
+    alive: np.ndarray  # members of the run (not crashed)
+    decides: np.ndarray  # alive, not cut off, and its observation arrived
+    counts: np.ndarray  # ... and its choice arrived
+    restarted: np.ndarray  # came back at the start of this tick
+
+    def take(self, rows: np.ndarray) -> TickFaults:
+        return TickFaults(
+            *(a[rows] for a in (self.alive, self.decides, self.counts, self.restarted))
+        )
+
+
+class BatchFaults:
+    """The schedule of the runs of a chunk; :meth:`advance` once per tick, in order."""
+
+    def __init__(self, model: FaultModel, segments: list[tuple[int, np.ndarray]], robots: int):
+        self.model, self.robots = model, robots
+        self.seed = np.concatenate([np.full(len(r), s, dtype=np.int64) for s, r in segments])
+        self.run = np.concatenate([r for _, r in segments]).astype(np.int64)
+        ids = np.arange(robots)
+        keys = [link_keys(s, r[:, None], ids) for s, r in segments]
+        self.links = Links(model, np.concatenate(keys, axis=1))  # (2, R, N)
+        runs = len(self.seed)
+        self.alive = np.ones((runs, robots), dtype=bool)
+        # partition i cuts the same robots all through its window: drawn once
+        self.cut_by = [
+            np.stack(
+                [
+                    partition_members(p, i, int(s), int(r), robots)
+                    for s, r in zip(self.seed, self.run, strict=True)
+                ]
+            )
+            if len(self.seed)
+            else np.zeros((0, robots), dtype=bool)
+            for i, p in enumerate(model.partitions)
+        ]
+        self.back_at: dict[int, np.ndarray] = {}  # tick -> (R, N) robots to restart then
+
+    def advance(self, tick: int) -> TickFaults:
+        model, runs = self.model, len(self.seed)
+        restarted = self.back_at.pop(tick, np.zeros((runs, self.robots), dtype=bool))
+        self.alive |= restarted
+        for crash in model.crashes_at(tick):
+            killed = np.zeros_like(self.alive)
+            for row in range(runs):
+                alive = np.flatnonzero(self.alive[row])
+                victims = crash_victims(
+                    int(self.seed[row]), tick, crash.count, alive, int(self.run[row])
+                )
+                killed[row, victims] = True
+            self.alive &= ~killed
+            if crash.restart_tick is not None:
+                back = self.back_at.setdefault(crash.restart_tick, np.zeros_like(killed))
+                back |= killed
+        cut = np.zeros_like(self.alive)
+        for part, members in zip(model.partitions, self.cut_by, strict=True):
+            if part.start <= tick < part.end:
+                cut |= members
+        lost = self.links.lost(tick)
+        decides = self.alive & ~cut & ~lost[0]
+        return TickFaults(self.alive.copy(), decides, decides & ~lost[1], restarted)
+
+    def keep(self, rows: np.ndarray) -> None:
+        """Forget every run but ``rows`` (a mask)."""
+        self.seed, self.run, self.alive = self.seed[rows], self.run[rows], self.alive[rows]
+        self.links.keep(rows)
+        self.cut_by = [m[rows] for m in self.cut_by]
+        self.back_at = {t: m[rows] for t, m in self.back_at.items()}

@@ -1,0 +1,66 @@
+"""The simulator under faults: the same bits whatever the chunking, threads or processes, the
+schedule's own invariants, and a fault-aware optimum that is never beaten."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from environment.faults import Crash, FaultModel, Partition
+from orchestrator.config import RunConfig
+from orchestrator.sim import simulate
+from orchestrator.sim.faults import BatchFaults
+from tests.unit.test_sim_fast import RULED, config, parallel
+
+faults = st.builds(
+    FaultModel,
+    loss=st.sampled_from([0.0, 0.1, 0.3]),
+    burst=st.sampled_from([None, 1.0, 4.0]),
+    partitions=st.sampled_from([(), (Partition.parse("0-1@2-6"),), (Partition.parse("50%@1-9"),)]),
+    crashes=st.sampled_from([(), (Crash.parse("1@3"),), (Crash.parse("2@2+3"),)]),
+    restart=st.sampled_from(["fresh", "keep"]),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    algorithm=st.sampled_from([*RULED, "ant", "proportional", "oracle"]),
+    model=faults,
+    runs=st.integers(1, 6),
+    robots=st.integers(1, 6),
+    seed=st.integers(0, 2**40),
+    chunk_runs=st.integers(1, 4),
+    workers=parallel,
+)
+def test_faults_do_not_care_how_the_batch_is_cut(
+    algorithm, model, runs, robots, seed, chunk_runs, workers
+):
+    cfg = config(algorithm, "max", 0.05, True, robots, runs, seed, 60).with_(faults=model)
+    whole = simulate(cfg, keep_curves=True, workers=1, chunk_cells=10**9)
+    cells = chunk_runs * robots * cfg.world.n_tasks
+    cut = simulate(cfg, keep_curves=True, chunk_cells=cells, **workers)
+    for name in ("curves", "final_state", "makespan", "work_ticks", "idle_ticks", "cleared"):
+        np.testing.assert_array_equal(getattr(cut, name), getattr(whole, name))
+    alone = simulate(cfg.with_(runs=1), keep_curves=True)  # run 0 is run 0, in any batch
+    np.testing.assert_array_equal(alone.curves[:, 0], whole.curves[: len(alone.curves), 0])
+
+
+def test_the_schedule_crashes_among_the_living_and_brings_them_back():
+    model = FaultModel(crashes=(Crash.parse("3@2+4"), Crash.parse("2@4")))
+    batch = BatchFaults(model, [(11, np.arange(5))], robots=8)
+    alive = [batch.advance(t).alive for t in range(8)]
+    assert all(a.all() for a in alive[:2]) and (alive[2].sum(axis=1) == 5).all()
+    assert (alive[4].sum(axis=1) == 3).all() and (alive[4] <= alive[3]).all()  # among the living
+    assert (alive[6].sum(axis=1) == 6).all()  # the first three are back
+    assert not np.array_equal(alive[2][0], alive[2][1])  # each run its own victims
+
+
+@settings(max_examples=15, deadline=None)
+@given(model=faults, seed=st.integers(0, 2**40), algorithm=st.sampled_from(RULED))
+def test_no_decentralised_policy_beats_the_fault_aware_optimum(model, seed, algorithm):
+    cfg = RunConfig.of(algorithm, robots=8, runs=5, seed=seed, faults=model)
+    cfg = cfg.with_(world=cfg.world.__class__(loads=(20, 10, 5, 30), max_ticks=400))
+    best = simulate(cfg.with_(algorithm="oracle"))
+    ours = simulate(cfg)
+    assert (best.makespan[ours.cleared] <= ours.makespan[ours.cleared]).all()
