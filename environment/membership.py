@@ -20,7 +20,10 @@ class Membership:
         self.capacity = capacity  # the run's robots: ids 0 .. capacity-1
         self.members: dict[int, dict] = {}  # id -> hello info, while a member
         self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
-        self.killed: set[int] = set()  # crashed by injection: never admitted again
+        self.killed: set[int] = set()  # crashed by injection: not admitted (until revived)
+        self.returning: set[int] = set()  # ... to be revived by the schedule (K@T+D)
+        self.waiting: dict[int, tuple[int, dict]] = {}  # id -> (nonce, info) of its new process
+        self.revived: set[int] = set()  # back by the schedule, its new process not yet joined
         self.tokens: set[int] = set()  # ids whose liveliness token is alive
         self.refused: dict[int, str] = {}  # robots that cannot run the run's policy: id -> why
 
@@ -50,6 +53,9 @@ class Membership:
         (fault code, the reason it is refused)."""
         if not self.valid(robot):
             return "unknown_id", f"robot {robot} is not in this run (ids 0..{self.capacity - 1})"
+        if robot in self.returning:  # its new process, early: admitted when the schedule says
+            self.waiting[robot] = (nonce, info)
+            return "not_yet", f"robot {robot} comes back later in the run's fault schedule"
         if robot in self.killed:
             return "killed", f"robot {robot} was crashed by the run's fault schedule"
         member = self.members.get(robot)
@@ -78,9 +84,24 @@ class Membership:
         """``robot`` is no longer a member (it left); False if it was not one."""
         return self.members.pop(robot, None) is not None
 
-    def kill(self, robot: int) -> None:
+    def kill(self, robot: int, returning: bool = False) -> None:
         self.killed.add(robot)
+        if returning:
+            self.returning.add(robot)
         self.remove(robot)
+
+    def revive(self, robot: int) -> tuple[int, dict] | None:
+        """The schedule brings ``robot`` back: admissible again; (nonce, info) of its new
+        process if that has said hello already (admitted now), else None."""
+        self.killed.discard(robot)
+        self.returning.discard(robot)
+        waiting = self.waiting.pop(robot, None)
+        if waiting is None or robot not in self.tokens:
+            self.revived.add(robot)  # its hello, when it comes, is a restart
+            return None
+        nonce, info = waiting
+        self.joined[robot] = self.members[robot] = {**info, "nonce": nonce}
+        return waiting
 
     def refuse(self, robot: int, detail: dict) -> str:
         """``robot`` says it cannot run the run's policy (and leaves); returns its reason."""

@@ -22,7 +22,10 @@ from environment import bus, feedback, records, streams, world
 from environment import protocol as wire
 from environment.alarm import Alarm
 from environment.door import Door
-from environment.emulation import Emulation, crash_victims
+from environment.emulation import Emulation
+from environment.faults import FaultModel
+from environment.hub_faults import FaultDuties
+from environment.injection import Injection
 from environment.journal import Journal
 from environment.membership import AGAIN, JOINED, Membership
 from environment.recorder import Recorder
@@ -32,7 +35,7 @@ from environment.tokens import Tokens
 from environment.world import WorldParams
 
 
-class EnvironmentNode:
+class EnvironmentNode(FaultDuties):
     def __init__(
         self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder, signer=None
     ):
@@ -56,6 +59,11 @@ class EnvironmentNode:
         self.sent = feedback.SentObservations()
         self.counters = Counters()
         self.door = Door(self.membership, self.counters, self.n_tasks)
+        model = FaultModel.from_dict(config.get("faults") or {})
+        self.injection = Injection(model, self.seed, self.expected, emu.duplicate)
+        self.crashed: dict[int, list[int]] = {}  # crash index -> its victims, until they return
+        self.lost_choices: set[tuple[int, int]] = set()  # (robot, tick) logged lost
+        self.decided: dict[int, tuple[int, int]] = {}  # robot -> (tick, task) of its last choice
         self.tick = -1
         self.tally = Tally(-1, True, self.n_tasks)  # before the first tick: nothing counts
         self.events: list = []  # choices accepted while the tick is open
@@ -118,12 +126,18 @@ class EnvironmentNode:
     def _hello(self, robot: int, msg: wire.Hello) -> None:
         info = {"pid": msg.pid, "host": msg.host, "version": msg.version}
         outcome, reason = self._admit(robot, msg.nonce, info)
+        if outcome == JOINED and robot in self.membership.revived:  # back from its crash
+            self.membership.revived.discard(robot)
+            self._welcome_back(robot, msg.nonce, info)
+            return
         if outcome == JOINED:
             self.counters.count("joins", robot)
             self._fault("join", robot, **info)
         if outcome in (JOINED, AGAIN):
             welcome = wire.Welcome(robot, self.tick, msg.nonce, self._robot_config())
             self._send(robot, "welcome", welcome)
+            return
+        if outcome == "not_yet":  # a crashed robot's new process, early: it waits its turn
             return
         self.door.reject(robot, "hello", outcome, reason, self.tick, time.monotonic())
         if outcome in ("id_taken", "killed", "unknown_id"):  # tell that process why: it leaves
@@ -138,7 +152,7 @@ class EnvironmentNode:
         return outcome, reason
 
     def _robot_config(self) -> dict:
-        return {**self.config, "faults": self.emu.faults()}
+        return {**self.config, "injection": self.emu.injection()}
 
     # --- inbox --------------------------------------------------------------------------------
 
@@ -158,11 +172,18 @@ class EnvironmentNode:
             self._report(robot, msg)
 
     def _choice(self, robot: int, msg: wire.Choice) -> None:
+        if self._choice_lost(robot, msg):
+            return
+        if self.decided.get(robot) == (msg.tick, msg.task):  # a duplicate: idempotent
+            self.counters.count("duplicates", robot)
+            self._fault("duplicate", robot, message="choice", decided_tick=msg.tick)
+            return
         code, reason = self.tally.check(robot, msg.tick, msg.task, self.membership)
         if reason is not None:
             self.door.reject(robot, "choice", code, reason, self.tick, time.monotonic())
             return
         status = self.tally.offer(robot, msg.tick, msg.task)
+        self.decided[robot] = (msg.tick, msg.task)
         self.events.append((robot, msg, status))
         for direction, ms in (("obs", msg.obs_delay_ms), ("choice", msg.choice_delay_ms)):
             if ms > 0:
@@ -173,24 +194,6 @@ class EnvironmentNode:
         if msg.fault == "policy":  # the robot cannot run the run's policy, and leaves
             self._fault("policy", robot, error=self.membership.refuse(robot, msg.detail))
             return
-        what = msg.detail.get("message")
-        if what is None:
-            reason = "a loss report must say which message was lost (detail.message)"
-            self.door.reject(robot, "report", "missing_field", reason, self.tick, time.monotonic())
-            return
-        self.counters.count("lost_obs" if what == "obs" else "lost_choices", robot)
-        self._fault(
-            "loss",
-            robot,
-            message=what,
-            decided_tick=msg.tick,
-            **{k: v for k, v in msg.detail.items() if k != "message"},
-        )
-        if what == "choice":
-            task = msg.detail.get("task", -1)
-            self._log_decision(
-                robot, msg.tick, task, msg.detail.get("state"), in_time=False, lost=True
-            )
 
     def _log_decision(self, robot, tick, task, state, *, in_time, **extra) -> None:
         sent = self.sent.get(tick, robot)
@@ -227,7 +230,8 @@ class EnvironmentNode:
         for sample in self.inbox.take_queued([]):  # hellos and stragglers since the last tick
             self._handle(sample)
         self._poll_liveliness()
-        self._inject_crashes(tick)
+        self._crash_and_restart(tick)
+        self.lost_choices = {k for k in self.lost_choices if k[1] >= tick - 1}
         arrived = world.arrivals(self.world, self.arrival_key, tick)
         self.loads = self.loads + arrived
         ids = self.membership.ids()
@@ -237,18 +241,7 @@ class EnvironmentNode:
             time.monotonic()
             + (self.emu.timeout_ms if self.emu.lockstep else self.emu.tick_ms) / 1000
         )
-        self.tally.expected = set(ids.tolist())
-        for i, robot in enumerate(ids.tolist()):
-            fb = self.feedback.get(robot, feedback.NONE)
-            row = stimulus[i].tolist()
-            self.sent.put(tick, robot, row, fb)
-            pub = self.obs_pubs.get(robot)
-            if pub is None:
-                pub = self.obs_pubs[robot] = bus.declare_reliable_publisher(
-                    self.session, wire.to_robot_key(self.run_id, robot, "obs")
-                )
-            pub.put(wire.Obs(tick, robot, row, *fb).encode())
-            self.counters.obs_sent += 1
+        self.tally.expected = self._observe_all(tick, ids, stimulus)
         self._flush_log()  # last tick's log, while the robots decide
         self._collect(deadline)
         return self._close(tick, arrived)
@@ -317,17 +310,6 @@ class EnvironmentNode:
         for tick, sender, detail in closed:
             self.journal.fault(tick, "rejected", sender, detail)
         self.journal.flush()
-
-    def _inject_crashes(self, tick: int) -> None:
-        for crash in self.emu.crashes:
-            if crash.tick != tick:
-                continue
-            for robot in crash_victims(self.seed, tick, crash.count, list(self.membership.members)):
-                self._send(robot, "kill", wire.Kill(robot, tick))
-                self.membership.kill(robot)
-                self._remove(robot)
-                self.counters.count("crashes", robot)
-                self._fault("crash", robot, injected=True)
 
     def run(self) -> dict:
         """Wait for the robots, tick until cleared, ``max_ticks`` or an interrupt; the summary."""

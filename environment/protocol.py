@@ -137,15 +137,7 @@ class Choice(Message):
     nonce: int
 
 
-REPORT_DETAIL = Map(  # loss: message (+ task, state, obs_delay_ms); policy: error
-    {
-        "message": Text(("obs", "choice")),
-        "task": TASK,
-        "state": Numbers(),
-        "obs_delay_ms": DELAY,
-        "error": Text(max_len=500),
-    }
-)
+REPORT_DETAIL = Map({"error": Text(max_len=500)})  # policy: why the robot cannot run it
 
 
 @dataclass(frozen=True)
@@ -156,14 +148,14 @@ class Report(Message):
     SCHEMA: ClassVar = {
         "tick": TICK,
         "robot": ROBOT,
-        "fault": Text(("loss", "policy")),
+        "fault": Text(("policy",)),
         "detail": REPORT_DETAIL,
         "nonce": NONCE,
     }
     tick: int
     robot: int
-    fault: str  # "loss", or "policy": the robot cannot run the run's policy and leaves
-    detail: dict  # {"message": "obs"}, {"message": "choice", "task": 2, ...}, {"error": "..."}
+    fault: str  # "policy": the robot cannot run the run's policy, and leaves
+    detail: dict  # {"error": "..."}
     nonce: int
 
 
@@ -229,12 +221,14 @@ class Obs(Message):
 
 @dataclass(frozen=True)
 class Kill(Message):
-    """Injected crash: the robot dies at once (SIGKILL on itself), as a real crash would."""
+    """Injected crash: the robot dies at once, as a real crash would (SIGKILL on itself, or,
+    when it is to come back ``restart_after`` ticks later, an exit its launcher restarts)."""
 
     kind: ClassVar[str] = "kill"
-    SCHEMA: ClassVar = {"robot": ROBOT, "tick": TICK}
+    SCHEMA: ClassVar = {"robot": ROBOT, "tick": TICK, "restart_after": Int(0, MAX_TICK)}
     robot: int
     tick: int
+    restart_after: int = 0  # 0: it stays dead
 
 
 @dataclass(frozen=True)

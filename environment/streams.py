@@ -40,6 +40,7 @@ class Purpose(IntEnum):
     CRASH = 9
     POLICY = 10  # a policy's own draws (robot.policy.RobotKeys.policy_uniform)
     PARTITION = 11
+    DUPLICATE = 12
 
 
 def _mix(x: np.ndarray) -> np.ndarray:

@@ -83,6 +83,8 @@ class Counters:
     joins: int = 0
     leaves: int = 0
     crashes: int = 0
+    restarts: int = 0
+    duplicates: int = 0
     per_robot: dict = field(default_factory=lambda: collections.defaultdict(collections.Counter))
 
     def count(self, name: str, robot: int | None = None) -> None:

@@ -20,6 +20,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--id", type=int, required=True, help="this robot's id (>= 0)")
     parser.add_argument("--lease-ms", type=int, help="Zenoh lease: how soon a dead link is seen")
     parser.add_argument("--pki", help="a secure run's certificates (swarm pki init)")
+    parser.add_argument("--state-dir", help="where it keeps its state for a restart")
+    parser.add_argument("--restore", action="store_true", help="it restarts: take its kept state")
     args = parser.parse_args(argv)
     if args.id < 0:
         parser.error(f"--id must be >= 0: {args.id}")
@@ -29,7 +31,9 @@ def main(argv: list[str] | None = None) -> int:
             tls = pki.files(args.pki, robot_name(args.id))
         except PkiError as err:
             parser.error(str(err))
-    return run_robot(args.connect, args.run_id, args.id, args.lease_ms, tls)
+    return run_robot(
+        args.connect, args.run_id, args.id, args.lease_ms, tls, args.state_dir, args.restore
+    )
 
 
 if __name__ == "__main__":

@@ -1,12 +1,15 @@
-"""Seeded fault injection on the robot's side of the link: loss and delivery delay.
+"""Seeded fault injection on the robot's side of the link: delivery delay and duplicated choices.
 
-Every decision is a pure function of (seed, robot, tick, purpose), so the truth
-of what was injected can be recomputed afterwards; the node also reports each
-injected fault to the environment for the log. Pure numpy.
+Loss, partitions and crashes are the environment's to inject (it owns the
+schedule both backends share, ``environment.faults``); a robot delays what it
+receives and sends, and may send a choice twice. Every decision is a pure
+function of (seed, robot, tick, purpose), so what was injected can be
+recomputed afterwards. Pure numpy.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,24 +20,24 @@ from environment.streams import Purpose
 
 @dataclass(frozen=True)
 class FaultParams:
-    loss: float = 0.0  # probability that an observation, or a choice, is lost
     delay_ms: float = 0.0  # mean delivery delay of each message
     jitter_ms: float = 0.0  # delay uniform in [mean - jitter, mean + jitter], floored at 0
+    duplicate: float = 0.0  # probability that a choice is sent twice
 
     def __post_init__(self) -> None:
-        if not 0 <= self.loss < 1:
-            raise ValueError(f"'loss' must be a probability in [0, 1): {self.loss}")
         for name in ("delay_ms", "jitter_ms"):
             value = getattr(self, name)
             if not 0 <= value <= 3_600_000:
                 raise ValueError(f"{name!r} must be in [0, 3600000] ms: {value}")
+        if not (math.isfinite(self.duplicate) and 0 <= self.duplicate < 1):
+            raise ValueError(f"'duplicate' must be a probability in [0, 1): {self.duplicate}")
 
     @classmethod
     def from_dict(cls, data: dict) -> FaultParams:
-        """From a welcome's ``faults`` map; ValueError or TypeError for anything unusable."""
+        """From a welcome's ``injection`` map; ValueError or TypeError for anything unusable."""
         if not isinstance(data, dict):
-            raise TypeError(f"faults must be a map: {data!r:.60}")
-        return cls(**{k: float(data.get(k, 0.0)) for k in ("loss", "delay_ms", "jitter_ms")})
+            raise TypeError(f"injection must be a map: {data!r:.60}")
+        return cls(**{k: float(data.get(k, 0.0)) for k in ("delay_ms", "jitter_ms", "duplicate")})
 
 
 class Injector:
@@ -44,18 +47,15 @@ class Injector:
         self.params = params
         ids = np.array([robot])
         self._keys = {
-            p: streams.stream_key(seed, 0, p, robot=ids)
-            for p in (Purpose.LOSS_OBS, Purpose.LOSS_CHOICE, Purpose.DELAY)
+            p: streams.stream_key(seed, 0, p, robot=ids) for p in (Purpose.DELAY, Purpose.DUPLICATE)
         }
 
     def _draw(self, purpose: Purpose, tick: int) -> float:
         return float(streams.uniform(self._keys[purpose], tick)[0])
 
-    def lose_obs(self, tick: int) -> bool:
-        return self.params.loss > 0 and self._draw(Purpose.LOSS_OBS, tick) < self.params.loss
-
-    def lose_choice(self, tick: int) -> bool:
-        return self.params.loss > 0 and self._draw(Purpose.LOSS_CHOICE, tick) < self.params.loss
+    def duplicate_choice(self, tick: int) -> bool:
+        p = self.params.duplicate
+        return p > 0 and self._draw(Purpose.DUPLICATE, 2 * tick + 1) < p
 
     def delay_ms(self, tick: int, outbound: bool) -> float:
         """The delay of the observation (inbound) or the choice (outbound) of ``tick``."""

@@ -13,6 +13,7 @@ killed (an injected crash), or the environment has been gone for a while.
 from __future__ import annotations
 
 import heapq
+import json
 import math
 import os
 import secrets
@@ -37,6 +38,7 @@ JOIN_POLL_S = 0.005
 ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
 WARN_EVERY_S = 1.0
 REFUSED = 5  # exit code: this robot cannot run the run's policy
+CRASHED_TO_RESTART = 75  # exit code of an injected crash its launcher restarts (robot.node)
 
 
 class Stop(Exception):
@@ -50,12 +52,16 @@ class Refused(Exception):
 class RobotNode:
     """One robot: its Zenoh entities, its policy state, its injected faults."""
 
-    def __init__(self, session, run_id: str, robot: int) -> None:
+    def __init__(
+        self, session, run_id: str, robot: int, state_dir: str | None = None, restore=False
+    ) -> None:
         self.run_id, self.robot = run_id, robot
+        self.state_dir, self.restore, self.keep_state = state_dir, restore, False
         self.session = session
         self.nonce = secrets.randbits(63)  # this process's incarnation, in every message it sends
         self.limits = wire.Limits()  # the task count is known once welcomed
         self.heard_tick = -1  # the newest tick the environment is known to have opened
+        self.max_gap = 1  # how far past it an observation may be (its schedule's silences)
         self._warned_at, self._unsaid = -math.inf, 0
         self.inbox = bus.declare_fifo_subscriber(session, wire.to_robot_key(run_id, robot, "*"))
         key = lambda kind: wire.robot_key(run_id, robot, kind)  # noqa: E731
@@ -128,15 +134,21 @@ class RobotNode:
             seed, n_tasks = config.get("seed"), len(config.get("world", {}).get("loads", ()))
             if not (isinstance(seed, int) and 0 <= seed < 2**63 and 0 < n_tasks <= wire.MAX_TASKS):
                 raise PolicyConfigError(f"a welcome without a seed or loads: {config!r:.100}")
-            faults = Injector(FaultParams.from_dict(config.get("faults", {})), seed, self.robot)
+            faults = Injector(FaultParams.from_dict(config.get("injection", {})), seed, self.robot)
+            model = config.get("faults") or {}
+            keep = isinstance(model, dict) and model.get("restart") == "keep"
+            gap = _silence(model)
             self.keys = RobotKeys.make(seed, np.array([self.robot]), n_tasks)
             self.state = spec.policy.initial_state(spec.params, self.keys)
         except Exception as err:  # the policy's own code runs here: whatever it raises, leave
             self._refuse(config.get("policy"), err)
             return
         self.spec, self.params, self.faults = spec, spec.params, faults
+        self.keep_state = keep and self.state_dir is not None
+        if self.keep_state and self.restore:
+            self._restore_state()
         self.limits = wire.Limits(n_tasks=n_tasks)
-        self.heard_tick = msg.tick
+        self.heard_tick, self.max_gap = msg.tick, gap
 
     def _refuse(self, policy, err: Exception) -> None:
         """Say why (on stderr, and to the environment), then leave cleanly."""
@@ -185,20 +197,20 @@ class RobotNode:
             if msg.nonce == self.nonce:
                 raise Refused(msg.reason)
         elif isinstance(msg, wire.Obs):
-            # Ticks come one by one: an observation beyond the next one is forged or garbled,
-            # and acting on it would make the robot ignore every real one after it.
-            if self.spec is not None and msg.tick <= self.heard_tick + 1:
+            # Ticks come one by one, but for the silences of the fault schedule (_silence):
+            # one further ahead is forged or garbled, and would make the robot ignore the
+            # real ones after it.
+            if self.spec is not None and msg.tick <= self.heard_tick + self.max_gap:
                 self.heard_tick = max(self.heard_tick, msg.tick)
                 self._receive_obs(msg)
         elif isinstance(msg, wire.Kill):
+            if msg.restart_after > 0:  # a crash to come back from: its launcher restarts it
+                os._exit(CRASHED_TO_RESTART)  # still no goodbye, no cleanup
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
         elif isinstance(msg, wire.Control) and msg.command == "stop":
             self.stopped = True
 
     def _receive_obs(self, obs: wire.Obs) -> None:
-        if self.faults.lose_obs(obs.tick):
-            self._report(obs.tick, {"message": "obs"})
-            return
         delay = self.faults.delay_ms(obs.tick, outbound=False)
         if delay > 0:
             self._hold(delay, "obs", (obs, delay))
@@ -218,18 +230,39 @@ class RobotNode:
         if task is None:
             return
         state = self.state[0].tolist()
-        if self.faults.lose_choice(obs.tick):
-            self._report(
-                obs.tick,
-                {"message": "choice", "task": task, "state": state, "obs_delay_ms": obs_delay_ms},
-            )
-            return
+        if self.keep_state:
+            self._save_state(obs.tick, state)
         delay = self.faults.delay_ms(obs.tick, outbound=True)
         choice = wire.Choice(obs.tick, self.robot, task, state, obs_delay_ms, delay, self.nonce)
-        if delay > 0:
-            self._hold(delay, "choice", choice)
-        else:
-            self.pub_choice.put(choice.encode())
+        copies = 2 if self.faults.duplicate_choice(obs.tick) else 1
+        for _ in range(copies):  # an injected duplicate: the environment must be idempotent
+            if delay > 0:
+                self._hold(delay, "choice", choice)
+            else:
+                self.pub_choice.put(choice.encode())
+
+    def _state_file(self) -> str:
+        return os.path.join(self.state_dir, f"{self.run_id}-robot-{self.robot}.json")
+
+    def _save_state(self, tick: int, state: list[float]) -> None:
+        """The state it decides with, where a restarted process of this robot finds it
+        (``--restart keep``); written whole or not at all."""
+        path = self._state_file()
+        with open(path + ".part", "w") as f:
+            json.dump({"robot": self.robot, "tick": tick, "state": state}, f)
+        os.replace(path + ".part", path)
+
+    def _restore_state(self) -> None:
+        try:
+            with open(self._state_file()) as f:
+                saved = json.load(f)
+            state = np.asarray(saved["state"], dtype=np.float64)[None, :]
+            if state.shape != self.state.shape or not np.isfinite(state).all():
+                raise ValueError(f"a state of shape {state.shape}")
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            self._warn(f"starts fresh: no usable state file to restore ({err!s:.120})")
+            return
+        self.state = state
 
     def _decide(self, obs: wire.Obs) -> int | None:
         """Learn from the feedback the observation carries, then choose (None: a bad obs)."""
@@ -254,9 +287,6 @@ class RobotNode:
         if not ok:
             self._warn(f"ignored feedback out of range in obs {obs.tick}")
         return ok
-
-    def _report(self, tick: int, detail: dict) -> None:
-        self.pub_report.put(wire.Report(tick, self.robot, "loss", detail, self.nonce).encode())
 
     def _hold(self, delay_ms: float, kind: str, item) -> None:
         self._seq += 1
@@ -284,6 +314,21 @@ class RobotNode:
         )
 
 
+LOSS_SILENCE = 1000  # ticks: far beyond any loss run a model of loss would draw
+
+
+def _silence(model) -> int:
+    """The longest run of ticks the fault schedule may send this robot nothing, plus one:
+    an observation further ahead than that is forged or garbled (and, believed, would make
+    the robot ignore every real one until the forged tick). Raises on a malformed model."""
+    if not isinstance(model, dict):
+        raise TypeError(f"faults must be a map: {model!r:.60}")
+    gap = 1 + (LOSS_SILENCE if model.get("loss") else 0)
+    for part in model.get("partitions") or ():
+        gap += int(part["end"]) - int(part["start"])
+    return min(gap, 10**6)
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -299,9 +344,13 @@ def run_robot(
     robot: int,
     lease_ms: int | None = None,
     tls: pki.TlsFiles | None = None,
+    state_dir: str | None = None,
+    restore: bool = False,
 ) -> int:
     """The whole life of one robot process; returns its exit code (0 a normal end, 3 no bus,
-    4 refused by the environment). ``tls``: its certificate, for a secure run."""
+    4 refused by the environment, 5 it cannot run the policy, 75 an injected crash to restart).
+    ``tls``: its certificate, for a secure run; ``state_dir``: where it keeps its state for a
+    restart (``--restart keep``), and ``restore``: it is that restart."""
 
     def on_signal(signum, _frame):
         raise Stop(signal.Signals(signum).name)
@@ -315,7 +364,7 @@ def run_robot(
             bus.make_config("client", connect=[connect], lease_ms=lease_ms, tls=tls),
             timeout_s=15.0,
         )
-        node = RobotNode(session, run_id, robot)
+        node = RobotNode(session, run_id, robot, state_dir, restore)
         node.run()
         return REFUSED if node.refused else 0
     except Stop:

@@ -25,14 +25,21 @@ def simulated_trace(cfg: RunConfig) -> list[TickRecord]:
 
 
 def trace_differences(log_path: str | Path, cfg: RunConfig, limit: int = 20) -> list[str]:
-    """Human-readable differences between the log and ``swarm sim --runs 1`` (at most ``limit``)."""
+    """Human-readable differences between the log and ``swarm sim --runs 1`` (at most ``limit``).
+
+    Tick by tick: the world (loads, arrivals, work, robots per task, robots alive) and every
+    robot's decision: a robot that got its observation decided the simulator's task, and it
+    counted exactly when its choice arrived; a robot that did not (crashed, cut off, its
+    observation lost) has no decision in the log at all."""
     worlds: dict[int, dict] = {}
-    choices: dict[tuple[int, int], int] = {}
+    decisions: dict[tuple[int, int], tuple[int, bool]] = {}  # (robot, tick) -> (task, counted)
     for msg in iter_messages(log_path):
         if msg.topic == "/world":
             worlds[msg.data["tick"]] = msg.data
         elif msg.topic.startswith("/robot/") and msg.topic.endswith("/choice"):
-            choices[(int(msg.topic.split("/")[2]), msg.data["tick"])] = msg.data["task"]
+            d = msg.data
+            counted = bool(d.get("in_time", True) or d.get("late")) and not d.get("lost")
+            decisions[(int(msg.topic.split("/")[2]), d["tick"])] = (d["task"], counted)
     out: list[str] = []
     expected = simulated_trace(cfg)
     if len(worlds) != len(expected):
@@ -42,18 +49,30 @@ def trace_differences(log_path: str | Path, cfg: RunConfig, limit: int = 20) -> 
         if got is None:
             out.append(f"tick {rec.tick}: missing from the log")
             continue
+        alive = cfg.robots if rec.alive is None else rec.alive
         for name, want in (
             ("loads", rec.loads),
             ("arrivals", rec.arrivals),
             ("work", rec.done),
             ("robots_on", rec.robots_on),
+            ("alive", np.asarray(alive)),
         ):
-            if not np.array_equal(np.asarray(got[name]), want):
-                out.append(f"tick {rec.tick}: {name} {got[name]} != simulated {want.tolist()}")
-        for robot, task in enumerate(rec.choice.tolist()):
-            logged = choices.get((robot, rec.tick))
-            if logged != task:
-                out.append(f"tick {rec.tick}: robot {robot} chose {logged}, simulated {task}")
+            if not np.array_equal(np.asarray(got.get(name)), want):
+                out.append(f"tick {rec.tick}: {name} {got.get(name)} != simulated {want.tolist()}")
+        made = rec.choice if rec.made is None else rec.made
+        for robot in range(cfg.robots):
+            logged = decisions.get((robot, rec.tick))
+            if rec.decides is not None and not rec.decides[robot]:
+                if logged is not None:
+                    out.append(f"tick {rec.tick}: robot {robot} decided; simulated, it could not")
+                continue
+            counted = True if rec.counts is None else bool(rec.counts[robot])
+            want = (int(made[robot]), counted)
+            if logged != want:
+                out.append(
+                    f"tick {rec.tick}: robot {robot} chose {logged} (task, counted), "
+                    f"simulated {want}"
+                )
         if len(out) >= limit:
             break
     return out[:limit]

@@ -12,8 +12,9 @@ from typing import Annotated
 
 import typer
 
-from environment.emulation import Crash, Emulation
+from environment.emulation import Emulation
 from environment.errors import ConfigError
+from orchestrator.cli import fault_options as f
 from orchestrator.cli import options as o
 from orchestrator.config import ORACLE
 
@@ -95,12 +96,19 @@ def up(
             rich_help_panel=EMU,
         ),
     ] = 1000.0,
-    loss: Annotated[
+    loss: f.LossOpt = None,
+    burst: f.BurstOpt = None,
+    partition: f.PartitionOpt = None,
+    crash: f.CrashOpt = None,
+    restart: f.RestartOpt = None,
+    faults_file: f.FaultsFileOpt = None,
+    duplicate: Annotated[
         float,
         typer.Option(
             min=0.0,
             max=0.99,
-            help="Probability that each observation and each choice is lost.",
+            help="Probability that an observation, or a choice, is delivered twice (the "
+            "receivers must not mind).",
             rich_help_panel=EMU,
         ),
     ] = 0.0,
@@ -108,13 +116,6 @@ def up(
         str | None,
         typer.Option(
             help="Per-message delivery delay on the robot side: MEAN[,JITTER] ms.",
-            rich_help_panel=EMU,
-        ),
-    ] = None,
-    crash: Annotated[
-        list[str] | None,
-        typer.Option(
-            help="K@T: kill K robots (chosen by the seed) at tick T. Repeatable.",
             rich_help_panel=EMU,
         ),
     ] = None,
@@ -161,18 +162,19 @@ def up(
             param_hint="'--algorithm'",
         )
     cfg = o.build_config(runs=1, **o.model_options(locals()))
+    model, scenario = f.build_faults(**f.fault_options(locals()))
+    cfg = cfg.with_(faults=model)
     mean, jitter = _parse_delay(delay_ms)
     try:
         emu = Emulation(
             lockstep=lockstep,
             tick_ms=tick_ms,
             timeout_ms=timeout_ms,
-            loss=loss,
             delay_ms=mean,
             jitter_ms=jitter,
+            duplicate=duplicate,
             join_timeout_s=join_timeout_s,
             lease_ms=lease_ms,
-            crashes=tuple(Crash.parse(c) for c in crash or ()),
             pki_dir=None if pki_dir is None else str(pki_dir.resolve()),
         )
     except ConfigError as err:
@@ -208,6 +210,7 @@ def up(
             log_path=log_path,
             live=not quiet and not json_out,
             foxglove=serve,
+            scenario=scenario,
         )
     except FoxgloveError as err:
         raise typer.BadParameter(str(err), param_hint="'--foxglove'") from None
@@ -289,7 +292,7 @@ def robot(
         file=sys.stderr,
     )
     try:
-        while fleet.alive():
+        while fleet.revive() or fleet.alive():  # a robot crashed to come back starts again
             fleet.wait(0.5)
     except KeyboardInterrupt:
         pass

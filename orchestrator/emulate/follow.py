@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 
 from environment import bus
+from environment.faults import FaultModel
 from orchestrator.config import RunConfig
 from orchestrator.emulate.live import Watcher, render
 
@@ -200,6 +201,11 @@ def optimum_of(cfg: RunConfig, summary: dict) -> dict:
     if not makespan or not isinstance(makespan, int):
         return {"optimum": None, "ratio": None}  # a run that did not clear has no ratio
     world = dataclasses.replace(cfg.world, max_ticks=makespan)
-    oracle = simulate(cfg.with_(algorithm="oracle", runs=1, world=world))
+    oracle = simulate(cfg.with_(algorithm="oracle", runs=1, world=world, faults=FaultModel()))
     best = float(oracle.makespan[0]) if oracle.cleared[0] else None
-    return {"optimum": best, "ratio": makespan / best if best else None}
+    out = {"optimum": best, "ratio": makespan / best if best else None}
+    if cfg.faults.any:  # the same faults' workforce: the allocation's own efficiency
+        aware = simulate(cfg.with_(algorithm="oracle", runs=1, world=world))
+        fair = float(aware.makespan[0]) if aware.cleared[0] else None
+        out.update(optimum_faults=fair, ratio_faults=makespan / fair if fair else None)
+    return out

@@ -16,6 +16,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterable
 
@@ -42,18 +43,24 @@ def _stop_forkserver() -> None:
             stop()
 
 
-def _robot_main(connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir) -> None:
+def _robot_main(
+    connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir, state_dir, restore
+) -> None:
     from environment import pki
     from environment.acl import robot_name
     from robot.node import run_robot
 
     tls = None if pki_dir is None else pki.files(pki_dir, robot_name(robot))
-    sys.exit(run_robot(connect, run_id, robot, lease_ms, tls))
+    sys.exit(run_robot(connect, run_id, robot, lease_ms, tls, state_dir, restore))
 
 
 class RobotFleet:
     """The robot processes this machine runs for one run (``pki_dir``: a secure run's
-    certificates, each robot presenting its own)."""
+    certificates, each robot presenting its own).
+
+    A robot that exits with CRASHED_TO_RESTART was crashed by the run's fault
+    schedule to come back: :meth:`revive` starts a new process for its id, which
+    finds the state its predecessor kept in the fleet's state directory."""
 
     def __init__(
         self, connect: str, run_id: str, lease_ms: int | None = None, pki_dir: str | None = None
@@ -61,18 +68,31 @@ class RobotFleet:
         self.connect, self.run_id, self.lease_ms = connect, run_id, lease_ms
         self.pki_dir = pki_dir
         self.processes: dict[int, multiprocessing.Process] = {}
+        self._state = tempfile.TemporaryDirectory(prefix="swarm-robots-")  # gone with the fleet
+        self.restarts = 0
 
-    def start(self, ids: Iterable[int]) -> None:
+    def start(self, ids: Iterable[int], restore: bool = False) -> None:
         ctx = _robot_context()
         for robot in ids:
+            args = (self.connect, self.run_id, robot, self.lease_ms, self.pki_dir)
             proc = ctx.Process(
                 target=_robot_main,
-                args=(self.connect, self.run_id, robot, self.lease_ms, self.pki_dir),
+                args=(*args, self._state.name, restore),
                 name=f"robot-{robot}",
                 daemon=False,
             )
             proc.start()
             self.processes[robot] = proc
+
+    def revive(self) -> list[int]:
+        """Start again every robot whose injected crash is one to come back from."""
+        from robot.node import CRASHED_TO_RESTART
+
+        due = [r for r, p in self.processes.items() if p.exitcode == CRASHED_TO_RESTART]
+        if due:
+            self.start(due, restore=True)
+            self.restarts += len(due)
+        return due
 
     def alive(self) -> int:
         return sum(p.is_alive() for p in self.processes.values())
@@ -94,6 +114,7 @@ class RobotFleet:
                     proc.kill()
             self.wait(5.0)
         _stop_forkserver()
+        self._state.cleanup()
         return {robot: p.exitcode for robot, p in self.processes.items()}
 
 

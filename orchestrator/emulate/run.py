@@ -34,6 +34,7 @@ def run_emulation(
     log_path: Path,
     live: bool,
     foxglove: tuple[str, int] | None = None,
+    scenario: dict | None = None,
     say=lambda text: print(text, file=sys.stderr, flush=True),
 ) -> dict:
     """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary; with
@@ -56,6 +57,7 @@ def run_emulation(
         "mode": "lockstep" if emu.lockstep else "async",
         "source": "emulator",
         "started_ns": started_ns,
+        **({"scenario": scenario} if scenario else {}),  # a --faults file, as it was
     }
     spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata}
     bridge = None
@@ -83,7 +85,7 @@ def run_emulation(
             tls=None if emu.pki_dir is None else pki.files(emu.pki_dir, "watcher"),
         )
         watcher.top_load = max(cfg.world.loads, default=1)
-        _watch(env, watcher, bridge, run_id, live)
+        _watch(env, watcher, bridge, run_id, live, fleet)
     except bus.BusError:
         pass  # the environment died before its hub was up: its own error says why
     except KeyboardInterrupt:
@@ -114,11 +116,13 @@ def run_emulation(
 LAST_STATUS_S = 2.0  # how long the environment's last messages may trail its exit
 
 
-def _watch(env: EnvironmentProcess, watcher, bridge, run_id: str, live: bool) -> None:
-    """Until the environment exits: the live view (if any) and the Foxglove feed (if any)."""
+def _watch(env: EnvironmentProcess, watcher, bridge, run_id: str, live: bool, fleet) -> None:
+    """Until the environment exits: the live view (if any) and the Foxglove feed (if any); the
+    robots the fault schedule crashed to come back are started again."""
     view = LiveView(f"swarm up — run {run_id}", "starting the environment...") if live else None
     try:
         while env.poll() is None:
+            fleet.revive()
             update = watcher.poll()
             if bridge is not None:
                 bridge.feed(update)

@@ -35,9 +35,13 @@ class TickRecord:
     robots_on: np.ndarray  # (K,)
     wasted: int
     stimulus: np.ndarray  # (N, K) what each robot perceived
-    choice: np.ndarray  # (N,)
+    choice: np.ndarray  # (N,) the choices that counted (-1: idle, or did not arrive)
     feedback: Feedback | None  # (N,) each: what the robots learnt from this tick (None: oracle)
     state: np.ndarray  # (N, K) after learning
+    made: np.ndarray | None = None  # (N,) the choices made, whether they arrived or not
+    decides: np.ndarray | None = None  # (N,) bool: robots that got their observation
+    counts: np.ndarray | None = None  # (N,) bool: ... and whose choice arrived
+    alive: int | None = None  # robots in the run (not crashed); None: all
 
 
 @dataclass(frozen=True)
@@ -207,6 +211,7 @@ class Chunk:
             arrived = None
         loads = self.loads
         feedback = None
+        made = None
         if runs.algorithm == ORACLE:
             stimulus = None
             available = None if faults is None else faults.counts  # a fault-aware optimum
@@ -218,6 +223,7 @@ class Chunk:
             pol, params = runs.policy, runs.params
             choice = pol.choose_task(params, self.state, stimulus, self.keys.robot, tick)
             check_choice(runs.spec.name, choice, self.state.shape[:-1], runs.K)
+            made = choice
             if faults is not None:  # only the choices that arrived count; the others idle
                 choice = np.where(faults.counts, choice, -1)
             work = world.apply_work(loads, choice, runs.rates)
@@ -244,7 +250,7 @@ class Chunk:
         self.loads = work.loads
         if self.logged:
             self.record = record(
-                tick, arrived, runs.K, work, stimulus, choice, feedback, self.state
+                tick, arrived, runs.K, work, stimulus, choice, feedback, self.state, made, faults
             )
 
     def _tally(self, choice: np.ndarray, work: world.Work, faults=None) -> None:
@@ -322,7 +328,9 @@ def check_state(name: str, call: str, state, shape: tuple[int, ...]) -> None:
         )
 
 
-def record(tick, arrived, n_tasks, work, stimulus, choice, feedback, state) -> TickRecord:
+def record(
+    tick, arrived, n_tasks, work, stimulus, choice, feedback, state, made=None, faults=None
+) -> TickRecord:
     return TickRecord(
         tick=tick,
         loads=work.loads[0],
@@ -336,4 +344,8 @@ def record(tick, arrived, n_tasks, work, stimulus, choice, feedback, state) -> T
         if feedback is None
         else Feedback(feedback.performed[0], feedback.credited[0], feedback.reward[0]),
         state=state[0].copy(),
+        made=None if made is None else made[0],
+        decides=None if faults is None else faults.decides[0],
+        counts=None if faults is None else faults.counts[0],
+        alive=None if faults is None else int(faults.alive[0].sum()),
     )

@@ -94,8 +94,8 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
                     _pack(
                         tick=tick,
                         robot=1,
-                        fault="loss",
-                        detail={"message": "choice", key: 1},
+                        fault="policy",
+                        detail={"error": "x", key: 1},
                         nonce=5,
                     ),
                 )
@@ -103,17 +103,11 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
             ],
             (
                 wire.robot_key(RUN, 1, "report"),
-                _pack(
-                    tick=tick,
-                    robot=1,
-                    fault="loss",
-                    detail={"message": "choice", "task": "x"},
-                    nonce=5,
-                ),
+                _pack(tick=tick, robot=1, fault="policy", detail={"error": 7}, nonce=5),
             ),
             (
                 wire.robot_key(RUN, 3, "report"),
-                _pack(tick=tick, robot=3, fault="loss", detail={"message": "obs"}, nonce=5),
+                _pack(tick=tick, robot=3, fault="policy", detail={"error": "x"}, nonce=5),
             ),
             # poisoned states
             (wire.robot_key(RUN, 2, "choice"), _pack(**{**choice, "state": [math.nan] * 4})),
@@ -124,7 +118,7 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
             (
                 wire.robot_key(RUN, 1, "report"),
                 _pack(
-                    tick=tick, robot=1, fault="loss", detail={"message": "x" * 10_000_000}, nonce=5
+                    tick=tick, robot=1, fault="policy", detail={"error": "x" * 10_000_000}, nonce=5
                 ),
             ),
             # orders to robots that do not name them, and an observation from the far future

@@ -144,7 +144,7 @@ def test_async_with_loss_delay_and_crash_logs_every_fault(swarm, tmp_path):
         ticks = {t for r, t in made if r == robot}
         assert len(ticks) >= summary["ticks"] * 0.5, f"robot {robot} answered too few ticks"
     meta = read_metadata(tmp_path / "logs" / "faults.mcap")["run"]
-    assert '"loss": 0.1' in meta["emulation"] and meta["seed"] == "3"
+    assert json.loads(meta["config"])["faults"]["loss"] == 0.1 and meta["seed"] == "3"
     hosts = read_metadata(tmp_path / "logs" / "faults.mcap")["robots"]
     assert sorted(int(r) for r in hosts) == list(range(8))
     assert all({"host", "pid", "version"} <= set(json.loads(v)) for v in hosts.values())

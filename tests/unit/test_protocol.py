@@ -57,19 +57,18 @@ def test_a_bad_payload_is_refused_with_its_code(payload, code):
 
 
 @pytest.mark.parametrize(
-    "detail,code",
+    "fault,detail,code",
     [
-        ({"message": "choice", "robot": 2}, "unknown_key"),  # once crashed the environment
-        ({"message": "choice", "kind": "x", "tick": 1}, "unknown_key"),
-        ({"message": "choice", "task": "x"}, "wrong_type"),
-        ({"message": "elsewhere"}, "out_of_range"),
-        ({"message": "obs", "state": [1.0] * 5}, "wrong_length"),
-        ("a string", "wrong_type"),
+        ("policy", {"error": "x", "robot": 2}, "unknown_key"),  # once crashed the environment
+        ("policy", {"error": "x", "kind": "x", "tick": 1}, "unknown_key"),
+        ("policy", {"error": 5}, "wrong_type"),
+        ("policy", "a string", "wrong_type"),
+        ("loss", {"message": "obs"}, "out_of_range"),  # losses are the environment's to inject
     ],
 )
-def test_a_report_detail_has_known_keys_only(detail, code):
+def test_a_report_detail_has_known_keys_only(fault, detail, code):
     with pytest.raises(wire.ProtocolError) as raised:
-        wire.Report.decode(_body(VALID[3], detail=detail), LIMITS)
+        wire.Report.decode(_body(VALID[3], fault=fault, detail=detail), LIMITS)
     assert raised.value.code == code
 
 

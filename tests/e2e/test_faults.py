@@ -1,0 +1,117 @@
+"""Faults as a model both backends share: every fault kind, and all of them at once, in a real
+`swarm up --lockstep` equal to the simulator tick for tick and choice for choice; and in
+asynchronous runs, every tick once, loads conserved, every fault in the log."""
+
+from __future__ import annotations
+
+import collections
+import json
+
+import pytest
+
+from environment.faults import Crash, FaultModel, Partition
+from environment.world import WorldParams
+from orchestrator.analysis.conformance import trace_differences
+from orchestrator.analysis.logread import read_metadata
+from tests.e2e.test_up import check_world, read_log
+
+pytestmark = pytest.mark.slow
+LOADS = (60, 90, 120, 150)
+ROBOTS = 8
+
+KINDS = {
+    "loss": (["--loss", "0.15"], FaultModel(loss=0.15)),
+    "bursts": (["--loss", "0.2", "--burst", "4"], FaultModel(loss=0.2, burst=4.0)),
+    "partitions": (
+        ["--partition", "0-2@5-15", "--partition", "30%@3-9"],
+        FaultModel(partitions=(Partition.parse("0-2@5-15"), Partition.parse("30%@3-9"))),
+    ),
+    "crash": (["--crash", "3@6"], FaultModel(crashes=(Crash.parse("3@6"),))),
+    "restart-fresh": (["--crash", "3@6+5"], FaultModel(crashes=(Crash.parse("3@6+5"),))),
+    "restart-keep": (
+        ["--crash", "3@6+5", "--restart", "keep"],
+        FaultModel(crashes=(Crash.parse("3@6+5"),), restart="keep"),
+    ),
+    "duplicates": (["--duplicate", "0.3"], FaultModel()),  # the emulator's own: changes nothing
+}
+KINDS["everything"] = (
+    sum((KINDS[k][0] for k in ("bursts", "partitions", "restart-keep", "duplicates")), [])
+    + ["--crash", "1@12"],
+    FaultModel(
+        loss=0.2,
+        burst=4.0,
+        partitions=KINDS["partitions"][1].partitions,
+        crashes=(Crash.parse("3@6+5"), Crash.parse("1@12")),
+        restart="keep",
+    ),
+)
+
+
+@pytest.mark.parametrize("kind", list(KINDS))
+@pytest.mark.parametrize("algorithm,selection", [("threshold", "max"), ("lrp", "random")])
+def test_lockstep_with_faults_is_the_simulator(swarm, tmp_path, kind, algorithm, selection):
+    """RTM, and a learning automaton (L_R-P: L_R-I's robots lock onto their first tasks, and
+    a crash can take a task's whole crew for ever; the simulator agrees, but never clears)."""
+    options, model = KINDS[kind]
+    loads = ",".join(map(str, LOADS))
+    summary = swarm.up_json(
+        *("--robots", str(ROBOTS), "--lockstep", "--loads", loads, "--algorithm", algorithm),
+        *("--selection", selection),
+        *("--seed", "4", "--run-id", "f", "--max-ticks", "2000", *options),
+    )
+    assert summary["cleared"], summary
+    from orchestrator.config import RunConfig
+
+    world = WorldParams(loads=LOADS, max_ticks=2000)
+    cfg = RunConfig.of(algorithm, {"selection": selection}, world=world, robots=ROBOTS, seed=4)
+    cfg = cfg.with_(faults=model)
+    path = tmp_path / "logs" / "f.mcap"
+    assert trace_differences(path, cfg) == []
+    log = read_log(path)
+    faults = collections.Counter(f["kind"] for f in log["/fault"])
+    if model.crashes:
+        assert faults["crash"] == sum(c.count for c in model.crashes)
+        restarts = sum(c.count for c in model.crashes if c.restart_after)
+        assert faults["restart"] == summary["restarts"] == restarts
+    if model.loss:
+        assert faults["loss"] == summary["lost_obs"] + summary["lost_choices"] > 0
+    if model.partitions:
+        assert faults["partition_start"] == faults["partition_end"] == len(model.partitions)
+    if kind in ("duplicates", "everything"):
+        assert faults["duplicate"] == summary["duplicates"] > 0
+    assert (summary.get("optimum_faults") is not None) == model.any
+    assert not swarm.leftovers()
+
+
+@pytest.mark.parametrize("kind", ["bursts", "partitions", "restart-keep", "everything"])
+def test_asynchronous_runs_with_faults_keep_the_books(swarm, tmp_path, kind):
+    options, model = KINDS[kind]
+    summary = swarm.up_json(
+        *("--robots", str(ROBOTS), "--tick-ms", "15", "--seed", "2", "--run-id", "a"),
+        *("--max-ticks", "3000", "--delay-ms", "2,2", *options),
+    )
+    log = read_log(tmp_path / "logs" / "a.mcap")
+    check_world(log, (100, 200, 300, 400), ROBOTS)  # every tick once, loads conserved
+    faults = collections.Counter(f["kind"] for f in log["/fault"])
+    assert faults["join"] == ROBOTS
+    if model.loss:
+        assert faults["loss"] == summary["lost_obs"] + summary["lost_choices"] > 0
+    if model.partitions:
+        assert faults["partition_start"] == faults["partition_end"] == len(model.partitions)
+    if model.crashes:
+        assert faults["crash"] == summary["crashes"] == sum(c.count for c in model.crashes)
+        back = [f["robot"] for f in log["/fault"] if f["kind"] == "restart"]
+        assert (
+            len(back)
+            == summary["restarts"]
+            == sum(c.count for c in model.crashes if c.restart_after)
+        )
+        for robot in back:  # a restarted robot rejoined and worked again
+            since = max(
+                f["tick"] for f in log["/fault"] if f["kind"] == "restart" and f["robot"] == robot
+            )
+            counted = [c for c in log[f"/robot/{robot}/choice"] if c["in_time"] or c.get("late")]
+            assert any(c["counted_tick"] > since for c in counted), robot
+    meta = json.loads(read_metadata(tmp_path / "logs" / "a.mcap")["run"]["config"])
+    assert FaultModel.from_dict(meta["faults"]) == model
+    assert not swarm.leftovers()
