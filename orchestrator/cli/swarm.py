@@ -34,7 +34,9 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import analyze, experiment, pki, policy, sim, up, watch
+    from orchestrator.cli import analyze, experiment, experiment_faults, pki, policy, sim, up, watch
+
+    assert experiment_faults.faults  # registered on the experiment app by importing it
 
     policies = policy.catalogue()  # the registered policies and their parameters, in --help
     app.command("sim", epilog=policies)(sim.sim)
