@@ -34,6 +34,26 @@ MEASURES = (
     ("idle_ticks", "idle (robot-ticks)", None),
     ("switches_per_robot", "switches per robot", True),
 )
+FAULT_KINDS = ("loss", "crash", "restart", "partition_start", "duplicate", "delay", "leave")
+
+
+def fault_counts(run: RunLog) -> dict:
+    """The run's /fault records per kind (joins and rejections are not faults of the model)."""
+    counts = dict.fromkeys(FAULT_KINDS, 0)
+    for f in run.faults:
+        kind = f.get("kind")
+        if kind in counts:
+            counts[kind] += 1
+    return counts
+
+
+def workforce_lost(run: RunLog, ticks: int) -> int:
+    """Robot-ticks the run could not use, up to its makespan: robots crashed (not in the run)
+    and members whose choice did not count (cut off, a message lost, silent)."""
+    n = run.config.robots
+    return int(sum(n - w.get("alive", n) + w.get("silent", 0) for w in run.world[:ticks]))
+
+
 EMULATED_MEASURES = (
     ("lost", "messages lost", True),
     ("delayed", "messages delayed", True),
@@ -199,6 +219,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
             "max": s["robots_on"][:n].max(axis=0).tolist() if n else None,
         },
         "policy": policy_summary(run),
+        "faults": fault_counts(run),
+        "workforce_lost": workforce_lost(run, n),
         "verified": None if run.verdict is None else run.verdict.ok,
         "verification": None if run.verdict is None else run.verdict.text,
     }

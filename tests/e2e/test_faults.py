@@ -115,3 +115,23 @@ def test_asynchronous_runs_with_faults_keep_the_books(swarm, tmp_path, kind):
     meta = json.loads(read_metadata(tmp_path / "logs" / "a.mcap")["run"]["config"])
     assert FaultModel.from_dict(meta["faults"]) == model
     assert not swarm.leftovers()
+
+
+def test_a_scenario_file_is_the_options_and_is_kept_in_the_log(swarm, tmp_path):
+    scenario = tmp_path / "storm.toml"
+    scenario.write_text(
+        'name = "storm"\nloss = 0.1\nburst = 3\npartition = ["0-1@2-6"]\ncrash = ["2@4+3"]\n'
+        'restart = "keep"\n'
+    )
+    given = ["--loss", "0.1", "--burst", "3", "--partition", "0-1@2-6", "--crash", "2@4+3"]
+    by_file = swarm.run("sim", "--runs", "5", "--faults", str(scenario), "--json")
+    by_options = swarm.run("sim", "--runs", "5", *given, "--restart", "keep", "--json")
+    assert by_file.returncode == by_options.returncode == 0, by_file.stderr
+    a, b = json.loads(by_file.stdout), json.loads(by_options.stdout)
+    assert a["makespan"] == b["makespan"] and a["faults"] == b["faults"]
+    assert a["faults"]["restart"] == "keep" and a["ratio_faults"] <= a["ratio"]
+    swarm.up_json("--robots", "6", "--lockstep", "--run-id", "s", "--faults", str(scenario))
+    meta = read_metadata(tmp_path / "logs" / "s.mcap")["run"]
+    assert json.loads(meta["scenario"])["name"] == "storm"
+    bad = swarm.run("sim", "--faults", str(tmp_path / "missing.toml"))
+    assert bad.returncode == 2 and "--faults" in bad.stderr
