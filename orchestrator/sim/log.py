@@ -45,7 +45,13 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
         def on_tick(rec: TickRecord) -> None:
             t_ns = start_ns + rec.tick * TICK_NS
             fb = before["feedback"]
+            everyone = np.ones(cfg.robots, dtype=bool)
+            decides = everyone if rec.decides is None else rec.decides
+            counts = everyone if rec.counts is None else rec.counts
+            made = rec.choice if rec.made is None else rec.made
             for i in range(cfg.robots):
+                if not decides[i]:  # crashed, cut off, or its observation lost: no decision
+                    continue
                 if rec.stimulus is not None:
                     extra = {"feedback_tick": rec.tick - 1 if fb is not None else -1}
                     if fb is not None:
@@ -65,11 +71,13 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
                         records.state(rec.tick, spec.state_name, before["state"][i]),
                         log_time_ns=t_ns,
                     )
+                lost = {} if counts[i] else {"lost": True}  # its choice did not arrive
                 log.write(
                     records.robot_topic(i, "choice"),
-                    records.choice(rec.tick, rec.choice[i]),
+                    records.choice(rec.tick, made[i], in_time=bool(counts[i]), **lost),
                     log_time_ns=t_ns,
                 )
+            alive = cfg.robots if rec.alive is None else rec.alive
             log.write(
                 records.WORLD,
                 records.world(
@@ -78,9 +86,10 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
                     rec.arrivals,
                     rec.done,
                     rec.robots_on,
-                    cfg.robots,
+                    alive,
                     wasted=rec.wasted,
-                    idle=int((rec.choice < 0).sum()),
+                    idle=alive - int((rec.choice >= 0).sum()),
+                    silent=alive - int(counts.sum()),
                 ),
                 log_time_ns=t_ns,
             )
