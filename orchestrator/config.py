@@ -9,6 +9,7 @@ import numpy as np
 
 from environment.errors import ConfigError
 from environment.faults import FaultModel
+from environment.timing import Timing
 from environment.world import WorldParams
 from robot.registry import PolicySpec, legacy_policy
 
@@ -32,6 +33,7 @@ class RunConfig:
     seed: int = 0
     work_rates: tuple[tuple[int, ...], ...] | None = None  # rows cycled over robots
     faults: FaultModel = field(default_factory=FaultModel)  # shared by simulator and emulator
+    timing: Timing = field(default_factory=Timing)  # commitments and lags, shared too
 
     def __post_init__(self) -> None:
         if self.algorithm not in (self.policy.name, ORACLE):
@@ -82,6 +84,7 @@ class RunConfig:
         out["world"] = dataclasses.asdict(self.world)
         out["policy"] = self.policy.to_dict()
         out["faults"] = self.faults.to_dict()
+        out["timing"] = self.timing.to_dict()
         return out
 
     @classmethod
@@ -92,7 +95,9 @@ class RunConfig:
         data = dict(data)
         world = WorldParams(**data.pop("world"))
         faults = FaultModel.from_dict(data.pop("faults", None) or {})  # none before issue 10
+        timing = Timing.from_dict(data.pop("timing", None) or {})
         policy = data.pop("policy")
         if isinstance(policy, dict) and "name" not in policy:  # before the policy contract
             policy = legacy_policy(policy)
-        return cls(world=world, policy=PolicySpec.from_dict(policy, strict), faults=faults, **data)
+        spec = PolicySpec.from_dict(policy, strict)
+        return cls(world=world, policy=spec, faults=faults, timing=timing, **data)

@@ -141,3 +141,50 @@ def read_scenario(path: Path | None) -> dict:
         ) from None
     except tomllib.TOMLDecodeError as err:
         raise typer.BadParameter(f"{path} is not TOML: {err}", param_hint="'--faults'") from None
+
+
+TIMING = "Staleness (simulator and lockstep emulator alike)"
+ObsLagOpt = Annotated[
+    int,
+    typer.Option(
+        min=0,
+        max=1000,
+        help="A robot decides at tick t on the observation of tick t - L.",
+        rich_help_panel=TIMING,
+    ),
+]
+ActLagOpt = Annotated[
+    int,
+    typer.Option(
+        min=0, max=1000, help="A choice takes effect A ticks later.", rich_help_panel=TIMING
+    ),
+]
+OnSilenceOpt = Annotated[
+    str,
+    typer.Option(
+        help="A robot with no fresh choice this tick: persist (works on its commitment) or idle.",
+        rich_help_panel=TIMING,
+    ),
+]
+MaxStalenessOpt = Annotated[
+    int | None,
+    typer.Option(
+        min=0,
+        help="A commitment decided on an observation older than K ticks turns into idling.",
+        rich_help_panel=TIMING,
+    ),
+]
+TIMING_OPTIONS = ("obs_lag", "act_lag", "on_silence", "max_staleness")
+
+
+def build_timing(values: dict):
+    """The run's Timing from a command's parameters (pass it ``locals()``)."""
+    from environment.timing import Timing
+
+    try:
+        return Timing(**{name: values[name] for name in TIMING_OPTIONS})
+    except ConfigError as err:
+        name = next((k for k in TIMING_OPTIONS if f"'{k}'" in str(err)), "on_silence")
+        raise typer.BadParameter(
+            str(err), param_hint="'--" + name.replace("_", "-") + "'"
+        ) from None

@@ -41,6 +41,10 @@ def sim(
     crash: f.CrashOpt = None,
     restart: f.RestartOpt = None,
     faults_file: f.FaultsFileOpt = None,
+    obs_lag: f.ObsLagOpt = 0,
+    act_lag: f.ActLagOpt = 0,
+    on_silence: f.OnSilenceOpt = "persist",
+    max_staleness: f.MaxStalenessOpt = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print one JSON object on stdout.")
     ] = False,
@@ -54,7 +58,7 @@ def sim(
     """Run R independent repetitions, vectorised over robots and runs, and summarise them."""
     cfg = o.build_config(runs=runs, **o.model_options(locals()))
     model, _ = f.build_faults(**f.fault_options(locals()))
-    cfg = cfg.with_(faults=model)
+    cfg = cfg.with_(faults=model, timing=f.build_timing(locals()))
     if out is not None and runs != 1:
         raise typer.BadParameter(
             f"writes one run; use it with --runs 1 (got --runs {runs})", param_hint="'--out'"

@@ -102,6 +102,10 @@ def up(
     crash: f.CrashOpt = None,
     restart: f.RestartOpt = None,
     faults_file: f.FaultsFileOpt = None,
+    obs_lag: f.ObsLagOpt = 0,
+    act_lag: f.ActLagOpt = 0,
+    on_silence: f.OnSilenceOpt = "persist",
+    max_staleness: f.MaxStalenessOpt = None,
     duplicate: Annotated[
         float,
         typer.Option(
@@ -163,7 +167,7 @@ def up(
         )
     cfg = o.build_config(runs=1, **o.model_options(locals()))
     model, scenario = f.build_faults(**f.fault_options(locals()))
-    cfg = cfg.with_(faults=model)
+    cfg = cfg.with_(faults=model, timing=f.build_timing(locals()))
     mean, jitter = _parse_delay(delay_ms)
     try:
         emu = Emulation(

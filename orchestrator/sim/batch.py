@@ -16,7 +16,9 @@ import numpy as np
 from environment import oracle, streams, world
 from environment.streams import Purpose
 from orchestrator.config import ORACLE, RunConfig
+from orchestrator.sim.contract import check_choice, check_state
 from orchestrator.sim.faults import BatchFaults
+from orchestrator.sim.pipeline import Pipeline
 from orchestrator.sim.workers import shared_zeros
 from robot.errors import PolicyLoadError
 from robot.policy import Feedback, RobotKeys
@@ -42,6 +44,7 @@ class TickRecord:
     decides: np.ndarray | None = None  # (N,) bool: robots that got their observation
     counts: np.ndarray | None = None  # (N,) bool: ... and whose choice arrived
     alive: int | None = None  # robots in the run (not crashed); None: all
+    staleness: np.ndarray | None = None  # (N,) ticks since the work's observation (-1 idle)
 
 
 @dataclass(frozen=True)
@@ -127,6 +130,7 @@ class Runs:
             )
         self.N, self.K = first.robots, first.world.n_tasks
         self.faults = first.faults  # the same model for every configuration of a batch
+        self.timing = first.timing
         self.rates = first.rates()
         self.oracle_rates = (
             np.ones((self.N, self.K), np.int64) if self.rates is None else self.rates
@@ -179,7 +183,9 @@ class Chunk:
             check_state(runs.spec.name, "initial_state", state, shape)
         self.state = task_major(state)
         self.keys.robot = self.keys.robot.without_init()  # spent: let it go
-        self.faults = None
+        self.faults = self.pipe = None
+        if runs.faults.any or not runs.timing.default:
+            self.pipe = Pipeline(runs.timing, len(rows), runs.N, runs.K)
         if runs.faults.any:
             self.faults = BatchFaults(runs.faults, runs.segments(rows), runs.N)
             self.now = self.faults.advance(0)  # the faults of the tick about to be stepped
@@ -199,23 +205,16 @@ class Chunk:
         self.logged, self.record = False, None  # logged: holds run 0, for on_tick
 
     def step(self, tick: int) -> None:
+        if self.pipe is not None:
+            self._step_through_pipeline(tick)
+            return
         runs = self.runs
-        faults = self.now if self.faults is not None else None
-        if faults is not None and self.initial is not None and faults.restarted.any():
-            self.state[faults.restarted] = self.initial[faults.restarted]  # a fresh process
-        if tick <= self.last_arrival.max(initial=-1):
-            rates = world.decayed_rates(self.rates0, self.decay, tick)
-            arrived = streams.poisson(self.keys.arrival, tick, rates)
-            self.loads = self.loads + arrived
-        else:
-            arrived = None
+        arrived = self._arrivals(tick)
         loads = self.loads
         feedback = None
-        made = None
         if runs.algorithm == ORACLE:
             stimulus = None
-            available = None if faults is None else faults.counts  # a fault-aware optimum
-            choice = oracle.assign(loads, runs.oracle_rates, available)
+            choice = oracle.assign(loads, runs.oracle_rates)
             work = world.apply_work(loads, choice, runs.rates)
         else:
             noise = self.noise[0] if (self.noise == self.noise[0]).all() else self.noise
@@ -223,9 +222,6 @@ class Chunk:
             pol, params = runs.policy, runs.params
             choice = pol.choose_task(params, self.state, stimulus, self.keys.robot, tick)
             check_choice(runs.spec.name, choice, self.state.shape[:-1], runs.K)
-            made = choice
-            if faults is not None:  # only the choices that arrived count; the others idle
-                choice = np.where(faults.counts, choice, -1)
             work = world.apply_work(loads, choice, runs.rates)
 
             def reward(stimulus=stimulus, choice=choice, on=work.robots_on):
@@ -235,23 +231,80 @@ class Chunk:
             state = pol.learn(params, self.state, feedback)
             if state is not self.state:
                 check_state(runs.spec.name, "learn", state, self.state.shape)
-            if faults is not None:
-                # A robot learns from this tick when the next observation, which carries the
-                # feedback, reaches it: it was a member now, and it decides next tick.
-                self.now = self.faults.advance(tick + 1)
-                if state is not self.state:
-                    np.copyto(
-                        state, self.state, where=~(faults.alive & self.now.decides)[..., None]
-                    )
             self.state = state
-        if faults is not None and runs.algorithm == ORACLE:
+        self._tally(choice, work)
+        self.loads = work.loads
+        if self.logged:
+            self.record = record(
+                tick, arrived, runs.K, work, stimulus, choice, feedback, self.state
+            )
+
+    def _arrivals(self, tick: int):
+        if tick > self.last_arrival.max(initial=-1):
+            return None
+        rates = world.decayed_rates(self.rates0, self.decay, tick)
+        arrived = streams.poisson(self.keys.arrival, tick, rates)
+        self.loads = self.loads + arrived
+        return arrived
+
+    def _step_through_pipeline(self, tick: int) -> None:
+        """A tick with faults or lags: decisions on the observation of tick - L reach the
+        environment A ticks later; robots work on their commitments (orchestrator.sim.pipeline)."""
+        runs, pipe = self.runs, self.pipe
+        faults = self.now if self.faults is not None else None
+        shape = self.pipe.task.shape
+        everyone = np.ones(shape, dtype=bool)
+        alive = everyone if faults is None else faults.alive
+        if faults is not None and faults.restarted.any():
+            pipe.restart(tick, faults.restarted)
+            if self.initial is not None:
+                self.state[faults.restarted] = self.initial[faults.restarted]  # a fresh process
+        arrived = self._arrivals(tick)
+        loads = self.loads
+        feedback = made = stimulus = None
+        decides = everyone if faults is None else faults.decides
+        counts = everyone if faults is None else faults.counts
+        if runs.algorithm == ORACLE:  # central, no lag: it assigns whom it can reach
+            persist = runs.timing.on_silence == "persist"
+            choice = oracle.assign(
+                loads, runs.oracle_rates, counts & alive, pipe.task if persist else None
+            )
+            pipe.task = np.where(counts, choice, pipe.task)
+            pipe.obs = np.where(counts, tick, pipe.obs)
+            work = world.apply_work(loads, choice, runs.rates)
+        else:
+            noise = self.noise[0] if (self.noise == self.noise[0]).all() else self.noise
+            stimulus = world.observe(loads, noise, self.keys.noise, tick)
+            pol, params = runs.policy, runs.params
+            due = pipe.decision(tick, stimulus)
+            if due is not None:
+                seen, on = due
+                made = pol.choose_task(params, self.state, on, self.keys.robot, seen)
+                check_choice(runs.spec.name, made, self.state.shape[:-1], runs.K)
+                pipe.send(tick, made, seen, decides & counts, on)
+                made = np.where(decides, made, -1)
+            choice = pipe.working(tick, alive, pipe.commit(tick))
+            work = world.apply_work(loads, choice, runs.rates)
+            reward = world.rewards(pipe.seen, choice, work.robots_on)  # on what they decided
+            feedback = pipe.feedback[tick] = Feedback(work.performed, choice, reward)
+        if faults is not None:
             self.now = self.faults.advance(tick + 1)
+        if runs.algorithm != ORACLE:
+            learnt, may = pipe.learning(tick)  # what the next observation carries
+            if learnt is not None:
+                state = runs.policy.learn(runs.params, self.state, learnt)
+                if state is not self.state:
+                    check_state(runs.spec.name, "learn", state, self.state.shape)
+                    following = everyone if faults is None else self.now.decides
+                    np.copyto(state, self.state, where=~(following & may)[..., None])
+                self.state = state
         self._tally(choice, work, faults)
         self.loads = work.loads
         if self.logged:
             self.record = record(
-                tick, arrived, runs.K, work, stimulus, choice, feedback, self.state, made, faults
-            )
+                tick, arrived, runs.K, work, stimulus, choice, feedback, self.state, made,
+                faults, pipe.staleness(tick, choice),
+            )  # fmt: skip
 
     def _tally(self, choice: np.ndarray, work: world.Work, faults=None) -> None:
         """Work, waste, idleness and switches of this tick, for the runs not cleared yet."""
@@ -295,6 +348,8 @@ class Chunk:
         self.last_task, self.stats = self.last_task[keep], self.stats[:, keep]
         self.state = task_major(self.state[keep])
         self.keys.keep(keep)
+        if self.pipe is not None:
+            self.pipe.keep(keep)
         if self.faults is not None:
             self.faults.keep(keep)
             self.now = self.now.take(keep)
@@ -302,35 +357,10 @@ class Chunk:
                 self.initial = self.initial[keep]
 
 
-def check_choice(name: str, choice, shape: tuple[int, ...], n_tasks: int) -> None:
-    """A policy's choices must be integers in -1..K-1, one per robot: else a clear error."""
-    ok = isinstance(choice, np.ndarray) and choice.shape == shape and choice.dtype.kind in "iu"
-    if ok and choice.size and not (choice.min() >= -1 and choice.max() < n_tasks):
-        ok = False
-    if not ok:
-        got = (
-            f"{choice.dtype} {choice.shape}, values {choice.min()}..{choice.max()}"
-            if isinstance(choice, np.ndarray) and choice.size
-            else repr(choice)[:80]
-        )
-        raise PolicyLoadError(
-            f"policy {name!r} chose outside the contract (integers in -1..{n_tasks - 1} of "
-            f"shape {shape}): {got}; run 'swarm policy check {name}'"
-        )
-
-
-def check_state(name: str, call: str, state, shape: tuple[int, ...]) -> None:
-    if not (isinstance(state, np.ndarray) and state.shape == shape and state.dtype == np.float64):
-        got = f"{state.dtype} {state.shape}" if isinstance(state, np.ndarray) else repr(state)[:80]
-        raise PolicyLoadError(
-            f"policy {name!r}: {call} returned a state outside the contract (float64 of shape "
-            f"{shape}): {got}; run 'swarm policy check {name}'"
-        )
-
-
 def record(
-    tick, arrived, n_tasks, work, stimulus, choice, feedback, state, made=None, faults=None
-) -> TickRecord:
+    tick, arrived, n_tasks, work, stimulus, choice, feedback, state, made=None, faults=None,
+    staleness=None,
+) -> TickRecord:  # fmt: skip
     return TickRecord(
         tick=tick,
         loads=work.loads[0],
@@ -348,4 +378,5 @@ def record(
         decides=None if faults is None else faults.decides[0],
         counts=None if faults is None else faults.counts[0],
         alive=None if faults is None else int(faults.alive[0].sum()),
+        staleness=None if staleness is None else staleness[0],
     )

@@ -70,7 +70,7 @@ def simulate_many(
     """
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):
-        key = (c.algorithm, c.policy, c.robots, c.world.n_tasks, c.work_rates, c.faults)
+        key = (c.algorithm, c.policy, c.robots, c.world.n_tasks, c.work_rates, c.faults, c.timing)
         groups.setdefault(key, []).append(i)
     results: list[SimResult | None] = [None] * len(cfgs)
     for members in groups.values():

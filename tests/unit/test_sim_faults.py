@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from environment.faults import Crash, FaultModel, Partition
+from environment.timing import Timing
 from orchestrator.config import RunConfig
 from orchestrator.sim import simulate
 from orchestrator.sim.faults import BatchFaults
@@ -59,8 +60,58 @@ def test_the_schedule_crashes_among_the_living_and_brings_them_back():
 @settings(max_examples=15, deadline=None)
 @given(model=faults, seed=st.integers(0, 2**40), algorithm=st.sampled_from(RULED))
 def test_no_decentralised_policy_beats_the_fault_aware_optimum(model, seed, algorithm):
-    cfg = RunConfig.of(algorithm, robots=8, runs=5, seed=seed, faults=model)
+    """When a robot the faults silence idles (on_silence idle), the oracle with the same
+    workforce is optimal. (When silenced robots persist, it is a greedy reference: its own
+    stranded assignments may be worse than a policy's.)"""
+    idle = Timing(on_silence="idle")
+    cfg = RunConfig.of(algorithm, robots=8, runs=5, seed=seed, faults=model, timing=idle)
     cfg = cfg.with_(world=cfg.world.__class__(loads=(20, 10, 5, 30), max_ticks=400))
     best = simulate(cfg.with_(algorithm="oracle"))
     ours = simulate(cfg)
     assert (best.makespan[ours.cleared] <= ours.makespan[ours.cleared]).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    algorithm=st.sampled_from([*RULED, "ant", "proportional"]),
+    runs=st.integers(1, 4),
+    seed=st.integers(0, 2**40),
+)
+def test_the_pipeline_is_the_plain_tick_when_nothing_is_late(algorithm, runs, seed):
+    """Without faults or lags every robot commits afresh every tick: the commitments' path
+    (forced here by on_silence idle) steps the very run of the plain one."""
+    cfg = config(algorithm, "random", 0.05, True, 5, runs, seed, 200)
+    plain = simulate(cfg, keep_curves=True)
+    piped = simulate(cfg.with_(timing=Timing(on_silence="idle")), keep_curves=True)
+    for name in ("curves", "final_state", "makespan", "work_ticks", "idle_ticks", "cleared"):
+        np.testing.assert_array_equal(getattr(piped, name), getattr(plain, name))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    lag=st.integers(0, 4),
+    act=st.integers(0, 4),
+    on_silence=st.sampled_from(["persist", "idle"]),
+    staleness=st.sampled_from([None, 2, 6]),
+    seed=st.integers(0, 2**40),
+    model=faults,
+)
+def test_lags_do_not_care_how_the_batch_is_cut(lag, act, on_silence, staleness, seed, model):
+    timing = Timing(obs_lag=lag, act_lag=act, on_silence=on_silence, max_staleness=staleness)
+    cfg = config("threshold", "max", 0.05, False, 5, 4, seed, 300).with_(
+        timing=timing, faults=model
+    )
+    whole = simulate(cfg, keep_curves=True, workers=1, chunk_cells=10**9)
+    cut = simulate(cfg, keep_curves=True, chunk_cells=5 * 4, workers=2, processes=False)
+    np.testing.assert_array_equal(cut.curves, whole.curves)
+    np.testing.assert_array_equal(cut.final_state, whole.final_state)
+    records = []
+    simulate(cfg.with_(runs=1), on_tick=records.append)
+    floor = lag + act  # a commitment is at least this stale
+    for r in records:
+        if r.staleness is None:  # the plain path: every robot decided this very tick
+            continue
+        stale = r.staleness[r.staleness >= 0]
+        assert (stale >= floor).all()
+        if staleness is not None:
+            assert (stale <= staleness).all()
