@@ -12,9 +12,9 @@ No Zenoh: the node hands over key text and payload bytes.
 from __future__ import annotations
 
 from environment import protocol as wire
+from environment.counters import Counters
 from environment.membership import Membership
 from environment.rejections import Rejections
-from environment.tally import Counters
 
 
 class Door:

@@ -15,9 +15,10 @@ import time
 
 import numpy as np
 
-from environment import bus, feedback
+from environment import bus
 from environment import protocol as wire
 from environment.faults import crash_victims
+from environment.feedback import NONE
 
 RESTART_WAIT_S = 0.005
 
@@ -65,22 +66,31 @@ class FaultDuties:
             time.sleep(RESTART_WAIT_S)
 
     def _welcome_back(self, robot: int, nonce: int, info: dict) -> None:
+        self.membership.members[robot]["admitted_tick"] = self.tick  # a member from now on
         self.counters.count("restarts", robot)
         restart = self.injection.model.restart
         self._fault("restart", robot, restart=restart, pid=info.get("pid"), host=info.get("host"))
         self._send(robot, "welcome", wire.Welcome(robot, self.tick, nonce, self._robot_config()))
 
     def _observe_all(self, tick: int, ids: np.ndarray, stimulus: np.ndarray) -> set[int]:
-        """Send each member its observation unless it is cut off or the observation is lost;
-        returns the robots sent one (in lockstep, those the tick waits for)."""
+        """Send each member the observation of tick - obs_lag (with the feedback it carried
+        then) unless it is cut off or the message is lost; returns the robots sent one (in
+        lockstep, those the tick waits for). ``stimulus``: this tick's, of every robot."""
         cut, lost = self.injection.open(tick)
         for what, index, robots in self.injection.partition_news(tick):
             self._fault(f"partition_{what}", None, partition=index, robots=robots)
+        seen = tick - self.timing.obs_lag
         sent = set()
-        for i, robot in enumerate(ids.tolist()):
-            fb = self.feedback.get(robot, feedback.NONE)
-            row = stimulus[i].tolist()
-            self.sent.put(tick, robot, row, fb)
+        for robot in ids.tolist():
+            self.sent.put(tick, robot, stimulus[robot].tolist(), self.feedback.get(robot, NONE))
+        for robot in ids.tolist():
+            then = self.sent.get(seen, robot) if seen >= 0 else None
+            if then is None:  # nothing to see yet (the first ticks of a lag), or not a member then
+                continue
+            row, fb = then
+            member = self.membership.members[robot]
+            if fb[0] < member.get("admitted_tick", member["joined_tick"]):
+                fb = NONE  # feedback of a tick before this process joined: not its own
             if cut[robot]:
                 continue
             if lost[robot]:
@@ -92,7 +102,7 @@ class FaultDuties:
                 pub = self.obs_pubs[robot] = bus.declare_reliable_publisher(
                     self.session, wire.to_robot_key(self.run_id, robot, "obs")
                 )
-            payload = wire.Obs(tick, robot, row, *fb).encode()
+            payload = wire.Obs(seen, robot, row, *fb).encode()
             pub.put(payload)
             self.counters.obs_sent += 1
             if self.injection.duplicate_obs(robot, tick):
@@ -105,9 +115,10 @@ class FaultDuties:
     def _choice_lost(self, robot: int, msg: wire.Choice) -> bool:
         """A choice that arrived but was lost on its way (or sent while cut off): logged and
         counted as lost, and the tick no longer waits for it."""
-        if not (self.injection.choice_lost(robot, msg.tick) or self.injection.cut[robot]):
+        sent_at = msg.tick + self.timing.obs_lag  # it answered the observation sent then
+        if not (self.injection.choice_lost(robot, sent_at) or self.injection.cut[robot]):
             return False
-        self.tally.expected.discard(robot)
+        self.commits.expected.discard(robot)
         if (robot, msg.tick) in self.lost_choices:  # its injected duplicate: lost as well
             return True
         self.lost_choices.add((robot, msg.tick))

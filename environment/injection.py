@@ -15,7 +15,7 @@ from environment import streams
 from environment.faults import FaultModel, Links, link_keys, partition_members
 from environment.streams import Purpose
 
-KEPT_TICKS = 4  # a choice counts at most a tick late: older link draws are not asked for
+KEPT_TICKS = 64  # the link draws of the choices that may still arrive (their send ticks)
 
 
 class Injection:

@@ -24,6 +24,8 @@ class Membership:
         self.returning: set[int] = set()  # ... to be revived by the schedule (K@T+D)
         self.waiting: dict[int, tuple[int, dict]] = {}  # id -> (nonce, info) of its new process
         self.revived: set[int] = set()  # back by the schedule, its new process not yet joined
+        # hellos of valid ids whose token is not seen yet: (hello, first seen, how many)
+        self.tokenless: dict[int, tuple[object, float, int]] = {}
         self.tokens: set[int] = set()  # ids whose liveliness token is alive
         self.refused: dict[int, str] = {}  # robots that cannot run the run's policy: id -> why
 
@@ -70,6 +72,22 @@ class Membership:
             return "no_token", f"robot {robot} holds no liveliness token"
         self.joined[robot] = self.members[robot] = {**info, "nonce": nonce}
         return JOINED, None
+
+    def hold(self, robot: int, hello, now_s: float) -> None:
+        """A hello from an id whose token has not been seen: its token may be on its way (the
+        two travel apart), so it waits a while rather than being refused."""
+        _, since, count = self.tokenless.get(robot, (hello, now_s, 0))
+        self.tokenless[robot] = (hello, since, count + 1)
+
+    def held(self, robot: int):
+        """The newest hello waiting for ``robot``'s token, now that it came (None if none)."""
+        entry = self.tokenless.pop(robot, None)
+        return None if entry is None else entry[0]
+
+    def expire(self, now_s: float, grace_s: float) -> list[tuple[int, int]]:
+        """(robot, hellos) of the ids whose token never came within ``grace_s``: ghosts."""
+        gone = [r for r, (_, since, _) in self.tokenless.items() if now_s - since >= grace_s]
+        return [(r, self.tokenless.pop(r)[2]) for r in gone]
 
     def is_member(self, robot: int, nonce: int) -> bool:
         """``robot`` is a member and this message comes from its admitted process."""

@@ -21,6 +21,8 @@ import zenoh
 from environment import bus, feedback, records, streams, world
 from environment import protocol as wire
 from environment.alarm import Alarm
+from environment.commitments import Commitments
+from environment.counters import Counters
 from environment.door import Door
 from environment.emulation import Emulation
 from environment.faults import FaultModel
@@ -30,9 +32,11 @@ from environment.journal import Journal
 from environment.membership import AGAIN, JOINED, Membership
 from environment.recorder import Recorder
 from environment.streams import Purpose
-from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
+from environment.timing import Timing
 from environment.tokens import Tokens
 from environment.world import WorldParams
+
+TOKEN_GRACE_S = 1.0  # how long a hello may wait for its robot's liveliness token
 
 
 class EnvironmentNode(FaultDuties):
@@ -56,7 +60,9 @@ class EnvironmentNode(FaultDuties):
         self.noise_keys = streams.stream_key(self.seed, 0, Purpose.NOISE, robot=robots, task=tasks)
         self.membership = Membership(self.expected)
         self.feedback: dict[int, feedback.Feedback] = {}  # id -> (tick, credited, reward, perf.)
-        self.sent = feedback.SentObservations()
+        self.timing = Timing.from_dict(config.get("timing") or {})
+        self.sent = feedback.SentObservations(depth=self.timing.obs_lag + feedback.DEPTH)
+        self.feedback_of: dict[int, dict] = {}  # tick -> robot -> feedback (for a lagged obs)
         self.counters = Counters()
         self.door = Door(self.membership, self.counters, self.n_tasks)
         model = FaultModel.from_dict(config.get("faults") or {})
@@ -65,8 +71,8 @@ class EnvironmentNode(FaultDuties):
         self.lost_choices: set[tuple[int, int]] = set()  # (robot, tick) logged lost
         self.decided: dict[int, tuple[int, int]] = {}  # robot -> (tick, task) of its last choice
         self.tick = -1
-        self.tally = Tally(-1, True, self.n_tasks)  # before the first tick: nothing counts
-        self.events: list = []  # choices accepted while the tick is open
+        self.commits = Commitments(self.timing)  # the task each robot works on
+        self.events: list = []  # (robot, choice, status, counted tick) of the open tick
         self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
         self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
         self.alarm = Alarm(session, self.wake_key)
@@ -112,6 +118,9 @@ class EnvironmentNode(FaultDuties):
     def _poll_liveliness(self) -> None:
         for robot, alive in self.tokens.poll():
             self.membership.token(robot, alive)
+            held = self.membership.held(robot) if alive else None
+            if held is not None:
+                self._hello(robot, held)
             if not alive and robot in self.membership:
                 self._remove(robot)
                 self.counters.count("leaves", robot)
@@ -121,7 +130,7 @@ class EnvironmentNode(FaultDuties):
     def _remove(self, robot: int) -> None:
         self.membership.remove(robot)
         self.feedback.pop(robot, None)
-        self.tally.forget(robot)
+        self.commits.forget(robot)
 
     def _hello(self, robot: int, msg: wire.Hello) -> None:
         info = {"pid": msg.pid, "host": msg.host, "version": msg.version}
@@ -139,17 +148,16 @@ class EnvironmentNode(FaultDuties):
             return
         if outcome == "not_yet":  # a crashed robot's new process, early: it waits its turn
             return
+        if outcome == "no_token":  # its token may be on its way: admitted when it comes
+            self.membership.hold(robot, msg, time.monotonic())
+            return
         self.door.reject(robot, "hello", outcome, reason, self.tick, time.monotonic())
         if outcome in ("id_taken", "killed", "unknown_id"):  # tell that process why: it leaves
             self._send(robot, "refuse", wire.Refuse(robot, msg.nonce, reason))
 
     def _admit(self, robot: int, nonce: int, info: dict) -> tuple[str, str | None]:
-        info = {**info, "joined_tick": self.tick + 1}
-        outcome, reason = self.membership.admit(robot, nonce, info)
-        if outcome == "no_token" and self.tokens.queued(robot):  # not polled yet: it holds one
-            self.membership.token(robot, alive=True)
-            outcome, reason = self.membership.admit(robot, nonce, info)
-        return outcome, reason
+        info = {**info, "joined_tick": self.tick + 1, "admitted_tick": self.tick}
+        return self.membership.admit(robot, nonce, info)
 
     def _robot_config(self) -> dict:
         return {**self.config, "injection": self.emu.injection()}
@@ -178,13 +186,18 @@ class EnvironmentNode(FaultDuties):
             self.counters.count("duplicates", robot)
             self._fault("duplicate", robot, message="choice", decided_tick=msg.tick)
             return
-        code, reason = self.tally.check(robot, msg.tick, msg.task, self.membership)
-        if reason is not None:
+        code, reason = self.commits.check(robot, msg.tick, self.tick)
+        if code == "future_tick":
             self.door.reject(robot, "choice", code, reason, self.tick, time.monotonic())
             return
-        status = self.tally.offer(robot, msg.tick, msg.task)
         self.decided[robot] = (msg.tick, msg.task)
-        self.events.append((robot, msg, status))
+        if code == "superseded":  # an older observation than its newest: never counted
+            self.events.append((robot, msg, "dropped", None))
+        else:
+            sent = self.sent.get(msg.tick, robot)
+            row = sent[0] if sent is not None else [0.0] * self.n_tasks
+            effect = self.commits.offer(robot, msg.tick, msg.task, row, self.tick)
+            self.events.append((robot, msg, "counted", effect))
         for direction, ms in (("obs", msg.obs_delay_ms), ("choice", msg.choice_delay_ms)):
             if ms > 0:
                 self.counters.count("delayed", robot)
@@ -204,7 +217,6 @@ class EnvironmentNode(FaultDuties):
 
     def wait_for_robots(self) -> None:
         deadline = time.monotonic() + self.emu.join_timeout_s
-        self.tally = Tally(-1, True, self.n_tasks)
         while len(self.membership) < self.expected:
             if time.monotonic() > deadline:
                 raise TimeoutError(
@@ -225,7 +237,6 @@ class EnvironmentNode(FaultDuties):
         """One tick of docs/model.md; returns True when the run is cleared."""
         self.tick += 1
         tick = self.tick
-        self.tally = Tally(tick, self.emu.lockstep, self.n_tasks)
         self.events = []
         for sample in self.inbox.take_queued([]):  # hellos and stragglers since the last tick
             self._handle(sample)
@@ -235,13 +246,14 @@ class EnvironmentNode(FaultDuties):
         arrived = world.arrivals(self.world, self.arrival_key, tick)
         self.loads = self.loads + arrived
         ids = self.membership.ids()
-        stimulus = world.observe(self.loads, self.world.noise, self.noise_keys[ids], tick)
+        # every robot's, members or not: a robot back from a crash decides on a lagged one
+        stimulus = world.observe(self.loads, self.world.noise, self.noise_keys, tick)
         self.sent.open(tick)
         deadline = (
             time.monotonic()
             + (self.emu.timeout_ms if self.emu.lockstep else self.emu.tick_ms) / 1000
         )
-        self.tally.expected = self._observe_all(tick, ids, stimulus)
+        self.commits.expected = self._observe_all(tick, ids, stimulus)
         self._flush_log()  # last tick's log, while the robots decide
         self._collect(deadline)
         return self._close(tick, arrived)
@@ -251,39 +263,42 @@ class EnvironmentNode(FaultDuties):
         self.alarm.set(deadline)
         while True:
             self._poll_liveliness()
-            if time.monotonic() >= deadline or (self.emu.lockstep and self.tally.complete):
+            if time.monotonic() >= deadline or (self.emu.lockstep and self.commits.complete):
                 return
             for sample in bus.drain(self.inbox, None):  # woken by a message or by the alarm
                 self._handle(sample)
 
     def _close(self, tick: int, arrived: np.ndarray) -> bool:
         ids = self.membership.ids()
-        counted = self.tally.counted
-        choice = np.array(
-            [counted[r].task if r in counted else -1 for r in ids.tolist()], dtype=np.int64
-        )
+        members = ids.tolist()
+        working, fresh, stale = self.commits.close(tick, set(members))
+        choice = np.array([working.get(r, -1) for r in members], dtype=np.int64)
         rates = None if self.rate_rows is None else self.rate_rows[ids % len(self.rate_rows)]
         work = world.apply_work(self.loads, choice, rates)
-        self.feedback = feedback.after_work(
-            tick, ids, choice, counted, self.sent, work, self.n_tasks
-        )
+        zeros = [0.0] * self.n_tasks
+        seen = [self.commits.current[r].row if r in working else zeros for r in members]
+        self.feedback = feedback.after_work(tick, ids, choice, seen, work, self.n_tasks)
+        self.feedback_of[tick] = self.feedback
+        self.feedback_of.pop(tick - self.timing.obs_lag - 2, None)
         self.loads = work.loads
-        for robot, msg, status in self.events:
-            final = counted.get(robot)
-            if status != DROPPED and (final is None or final.decided_tick != msg.tick):
-                status = DROPPED  # superseded by a fresher choice, or the robot left
-            name = {IN_TIME: "choices_in_time", LATE: "choices_late", DROPPED: "choices_dropped"}[
-                status
-            ]
-            self.counters.count(name, robot)
+        floor = self.timing.obs_lag + self.timing.act_lag  # the least staleness the model allows
+        for robot, msg, status, effect in self.events:
+            if status == "dropped":
+                self.counters.count("choices_dropped", robot)
+                self._log_decision(
+                    robot, msg.tick, msg.task, msg.state, in_time=False, dropped=True
+                )
+                continue
+            late = effect - msg.tick > floor
+            self.counters.count("choices_late" if late else "choices_in_time", robot)
             self._log_decision(
                 robot,
                 msg.tick,
                 msg.task,
                 msg.state,
-                in_time=status == IN_TIME,
-                late=status == LATE,
-                dropped=status == DROPPED,
+                in_time=not late,
+                late=late,
+                counted_tick=effect,
             )
         busy = int((choice >= 0).sum())
         body = records.world(
@@ -295,7 +310,10 @@ class EnvironmentNode(FaultDuties):
             len(ids),
             wasted=int(work.wasted),
             idle=len(ids) - busy,
-            silent=int(len(ids) - sum(r in counted for r in ids.tolist())),
+            silent=len(members) - len(fresh),
+            staleness_mean=float(np.mean(list(stale.values()))) if stale else None,
+            staleness_max=max(stale.values(), default=None),
+            persisted=len(set(working) - fresh),
         )
         self.journal.record(records.WORLD, body)
         self.robots_on = body["robots_on"]
@@ -306,6 +324,10 @@ class EnvironmentNode(FaultDuties):
     def _flush_log(self, final: bool = False) -> None:
         """Write the queued records, and the rejections of every window that has closed."""
         now = time.monotonic()
+        for robot, hellos in self.membership.expire(now, 0.0 if final else TOKEN_GRACE_S):
+            reason = f"robot {robot} holds no liveliness token"  # a ghost: hellos, no process
+            for _ in range(hellos):
+                self.door.reject(robot, "hello", "no_token", reason, self.tick, now)
         closed = self.door.rejections.drain(now) if final else self.door.rejections.due(now)
         for tick, sender, detail in closed:
             self.journal.fault(tick, "rejected", sender, detail)

@@ -39,7 +39,9 @@ class Timing:
         for name in ("obs_lag", "act_lag"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_LAG:
-                raise ConfigError(f"'{name}' must be an integer of ticks in [0, {MAX_LAG}]: {value!r}")
+                raise ConfigError(
+                    f"'{name}' must be an integer of ticks in [0, {MAX_LAG}]: {value!r}"
+                )
         if self.on_silence not in ON_SILENCE:
             raise ConfigError(
                 f"'on_silence' must be one of {', '.join(ON_SILENCE)}: {self.on_silence!r}"

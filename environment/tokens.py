@@ -39,13 +39,5 @@ class Tokens:
             news.append((robot, sample.kind != zenoh.SampleKind.DELETE))
         return news
 
-    def queued(self, robot: int) -> bool:
-        """The newest news of ``robot`` not yet polled says its token is alive."""
-        key = wire.alive_key(self.run_id, robot)
-        for sample in reversed(self._news):
-            if str(sample.key_expr) == key:
-                return sample.kind != zenoh.SampleKind.DELETE
-        return False
-
     def undeclare(self) -> None:
         self.subscriber.undeclare()

@@ -120,7 +120,7 @@ def test_malformed_messages_on_the_bus_are_rejected_and_logged(swarm, tmp_path):
             msgpack.packb({**good, "task": "zero"}),  # wrong type
             msgpack.packb({**good, "task": 17}),  # unknown task index
             msgpack.packb({**good, "state": [1.0] * 3}),  # a state of another task count
-            msgpack.packb({**good, "tick": 0}),  # a tick long gone
+            msgpack.packb({**good, "tick": 0}),  # an older observation: superseded, not refused
             msgpack.packb({**good, "robot": 2}),  # id does not match its key
             msgpack.packb({**good, "v": 99}),  # unknown schema version
             msgpack.packb({**good, "nonce": nonce + 1}),  # not from robot 1's process
@@ -142,7 +142,8 @@ def test_malformed_messages_on_the_bus_are_rejected_and_logged(swarm, tmp_path):
     ]
     # a few records (one per sender, message kind and second), however many messages
     assert 1 <= len(rejected) <= 4, rejected
-    assert summary["rejected"] == sum(r["detail"]["count"] for r in rejected) == 10
+    assert summary["rejected"] == sum(r["detail"]["count"] for r in rejected) == 9
+    assert summary["choices_dropped"] >= 1  # the old one: logged, never counted
     codes = collections.Counter()
     for r in rejected:
         codes.update(r["detail"]["codes"])
@@ -152,14 +153,13 @@ def test_malformed_messages_on_the_bus_are_rejected_and_logged(swarm, tmp_path):
         "wrong_type": 1,
         "out_of_range": 1,
         "wrong_length": 1,
-        "long_gone": 1,
         "id_mismatch": 1,
         "bad_version": 1,
         "not_member": 1,
         "bad_key": 1,
     }, codes
     examples = " | ".join(t for r in rejected for t in r["detail"]["examples"].values())
-    for needle in ("not msgpack", "expected a map", "long gone", "does not match its key"):
+    for needle in ("not msgpack", "expected a map", "does not match its key"):
         assert needle in examples, examples
     assert {r["robot"] for r in rejected} == {1, None}  # robot 1's key, and a stranger's
     per_kind = collections.Counter(m.topic for m in iter_messages(tmp_path / "logs" / "bad.mcap"))

@@ -194,16 +194,11 @@ def test_a_refusal_is_believed_only_once_the_robot_has_left():
 
 def test_feedback_from_the_environment_keeps_the_contract():
     from environment import feedback, world
-    from environment.tally import IN_TIME, Counted
 
-    sent = feedback.SentObservations()
-    sent.open(4)
-    for robot, row in ((0, [5.0, 0.0]), (1, [1.0, 3.0]), (2, [0.0, 0.0])):
-        sent.put(4, robot, row, feedback.NONE)
+    seen = [[5.0, 0.0], [1.0, 3.0], [0.0, 0.0]]  # what each robot decided on (idle: zeros)
     ids, choice = np.array([0, 1, 2]), np.array([0, 0, -1])
-    counted = {0: Counted(0, 4, IN_TIME), 1: Counted(0, 4, IN_TIME)}
     work = world.apply_work(np.array([1, 3]), choice, None)
-    got = feedback.after_work(4, ids, choice, counted, sent, work, 2)
+    got = feedback.after_work(4, ids, choice, seen, work, 2)
     # (tick, credited, reward, performed): 2 robots on task 0 (s = 5 and s = 1)
     assert got == {0: (4, 0, 1, 0), 1: (4, 0, 0, 0), 2: (4, -1, 0, -1)}
 
