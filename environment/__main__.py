@@ -60,6 +60,7 @@ def main_loop(
         tls=tls,
         access_control=None if tls is None else run_policy(run_id, int(config["robots"])),
     )
+    bus.size_rx_runtime(int(config["robots"]))  # before the first session: docs/lan.md
     session = bus.open_session(hub)
     try:
         with Recorder(log_path, metadata=metadata) as recorder:

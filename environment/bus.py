@@ -6,8 +6,11 @@ expressions and payloads belong to the message modules.
 
 Conventions it enforces (from the project's Zenoh field notes):
 - multicast scouting off and explicit endpoints; a router never connects out;
-- everything that must arrive goes out with CongestionControl.BLOCK and
-  Reliability.RELIABLE;
+- everything a robot must get across goes out with CongestionControl.BLOCK and
+  Reliability.RELIABLE; the hub's sends are RELIABLE but DROP, so that one dead
+  link cannot stall the tick for everyone (``declare_hub_publisher``, docs/lan.md);
+- the hub's Zenoh RX runtime is sized for its links (``size_rx_runtime``): a link
+  that expires lingers in close() on an RX thread for 10 s (docs/lan.md);
 - subscribers use a FifoChannel drained by the caller's own loop (`drain`, from
   :mod:`environment.fifo`), never a callback.
 """
@@ -33,6 +36,7 @@ __all__ = [
     "FifoSubscriber",
     "check_endpoint",
     "declare_fifo_subscriber",
+    "declare_hub_publisher",
     "declare_liveliness_subscriber",
     "declare_reliable_publisher",
     "drain",
@@ -40,6 +44,7 @@ __all__ = [
     "free_tcp_port",
     "make_config",
     "open_session",
+    "size_rx_runtime",
 ]
 
 MODES = ("router", "client", "peer")
@@ -181,6 +186,44 @@ def declare_reliable_publisher(
         reliability=zenoh.Reliability.RELIABLE,
         express=express,
     )
+
+
+def declare_hub_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A hub's publisher to one robot (or to watchers): RELIABLE, but DROP rather than block.
+
+    A BLOCK put to a dead link waits until ``wait_before_close`` (5 s by default) once the
+    link's TCP buffer is full, and the hub's tick loop with it. With DROP a put waits at
+    most ``wait_before_drop`` (1 ms) for room in that link's queue; a healthy link, which
+    carries one observation per tick, never has a full queue (docs/lan.md).
+    """
+    return session.declare_publisher(
+        key,
+        congestion_control=zenoh.CongestionControl.DROP,
+        reliability=zenoh.Reliability.RELIABLE,
+        express=True,
+    )
+
+
+HUB_PUT = {"congestion_control": zenoh.CongestionControl.DROP}  # session.put(...) by the hub
+
+RX_THREADS_MIN, RX_THREADS_MAX = 4, 256
+
+
+def size_rx_runtime(links: int) -> str | None:
+    """Give Zenoh's RX runtime one thread per link the hub may lose at once (``links``,
+    bounded by RX_THREADS_MIN..MAX), unless ZENOH_RUNTIME is set already; returns what was
+    set. Must run before the process opens its first session (the runtime is built then).
+
+    Zenoh sets SO_LINGER 10 s on every TCP link and drops an expired link on an RX
+    thread, where close() then blocks for up to 10 s; with Zenoh's 2 RX threads, ten
+    links cut at once expire two at a time, 10 s apart, and the hub reads nothing from
+    anyone meanwhile (docs/lan.md, measured).
+    """
+    if "ZENOH_RUNTIME" in os.environ:
+        return None
+    threads = max(RX_THREADS_MIN, min(RX_THREADS_MAX, int(links) + 2))
+    os.environ["ZENOH_RUNTIME"] = f"(rx: (worker_threads: {threads}))"
+    return os.environ["ZENOH_RUNTIME"]
 
 
 def declare_fifo_subscriber(

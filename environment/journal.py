@@ -22,8 +22,9 @@ STATUS_EVERY_S = 0.125  # watchers draw from the status alone, not every /world
 class Journal:
     def __init__(self, session, run_id: str, recorder: Recorder, algorithm: str, n_tasks: int):
         self.recorder, self.algorithm, self.n_tasks = recorder, algorithm, n_tasks
-        self.pub_fault = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "fault"))
-        self.pub_status = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "status"))
+        # to watchers: never blocks the hub on a watcher's dead link (the log is the record)
+        self.pub_fault = bus.declare_hub_publisher(session, wire.topic_key(run_id, "fault"))
+        self.pub_status = bus.declare_hub_publisher(session, wire.topic_key(run_id, "status"))
         self._status_at = 0.0
         self._queued: list[tuple[str, dict, int]] = []
 

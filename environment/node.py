@@ -69,7 +69,7 @@ class EnvironmentNode:
         self.alive_sub = session.liveliness().declare_subscriber(
             f"{wire.PREFIX}/{run_id}/alive/*", self._on_liveliness, history=True
         )
-        self.pub_world = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "world"))
+        self.pub_world = bus.declare_hub_publisher(session, wire.topic_key(run_id, "world"))
         self.obs_pubs: dict[int, zenoh.Publisher] = {}
 
     # --- helpers ------------------------------------------------------------------------------
@@ -81,7 +81,7 @@ class EnvironmentNode:
         self.session.put(
             wire.to_robot_key(self.run_id, robot, kind),
             msg.encode(),
-            congestion_control=zenoh.CongestionControl.BLOCK,
+            **bus.HUB_PUT,  # never blocks on one robot's dead link (docs/lan.md)
         )
 
     def status(self, phase: str, force: bool = False, **extra) -> None:
@@ -249,7 +249,7 @@ class EnvironmentNode:
             self.sent.put(tick, robot, row, fb)
             pub = self.obs_pubs.get(robot)
             if pub is None:
-                pub = self.obs_pubs[robot] = bus.declare_reliable_publisher(
+                pub = self.obs_pubs[robot] = bus.declare_hub_publisher(
                     self.session, wire.to_robot_key(self.run_id, robot, "obs")
                 )
             pub.put(wire.Obs(tick, robot, row, *fb).encode())
