@@ -3,7 +3,7 @@
 Reads the run description (model config and emulation settings) from a JSON
 file, opens the hub, runs to the end and prints one ``SUMMARY {json}`` line.
 Exit codes: 0 done, 2 bad input, 3 the bus could not be set up, 4 robots did
-not join in time, 130 interrupted.
+not join in time (the message lists the missing ids), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from environment import bus, pki
 from environment import protocol as wire
 from environment.acl import run_policy
 from environment.emulation import Emulation
-from environment.errors import ConfigError, PkiError
+from environment.errors import ConfigError, JoinTimeout, PkiError
 from environment.node import EnvironmentNode
 from environment.recorder import Recorder
 
@@ -86,6 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log", required=True, help="the MCAP file to write")
     parser.add_argument("--parent-pid", type=int, help="end the run (cleanly) if this process dies")
     args = parser.parse_args(argv)
+    try:
+        wire.check_run_id(args.run_id)
+    except ValueError as err:
+        parser.error(f"--run-id: {err}")
     # explicit, so that SIGINT works even when started with it ignored (a shell's background job)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
@@ -101,15 +105,15 @@ def main(argv: list[str] | None = None) -> int:
     except PkiError as err:
         print(f"environment: {err}", file=sys.stderr)
         return 2
+    except JoinTimeout as err:  # before OSError: not a bad run description
+        print(f"environment: {err}", file=sys.stderr)
+        return 4
     except (ConfigError, KeyError, ValueError, OSError) as err:
         print(f"environment: bad run description {args.spec}: {err}", file=sys.stderr)
         return 2
     except bus.BusError as err:
         print(f"environment: {err}", file=sys.stderr)
         return 3
-    except TimeoutError as err:
-        print(f"environment: {err}", file=sys.stderr)
-        return 4
     except KeyboardInterrupt:
         print("environment: interrupted; the log is closed and readable", file=sys.stderr)
         return 130

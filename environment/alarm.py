@@ -6,7 +6,8 @@ instead blocks in ``recv()`` on its own thread and lets this alarm publish an
 empty sample on a key its inbox subscribes to when the deadline passes, or when
 a liveliness callback pokes it (callbacks may not call Zenoh themselves). One
 thread for the whole run; a wake that arrives late is harmless, the loop checks
-its own deadline.
+its own deadline. The robot uses one too (a wake on its own inbox when its
+environment goes or comes back). The wake never leaves the process (session-local).
 """
 
 from __future__ import annotations
@@ -15,10 +16,14 @@ import sys
 import threading
 import time
 
+import zenoh
+
 
 class Alarm:
     def __init__(self, session, key: str) -> None:
-        self._publisher = session.declare_publisher(key)  # keep referenced
+        self._publisher = session.declare_publisher(  # keep referenced
+            key, allowed_destination=zenoh.Locality.SESSION_LOCAL
+        )
         self._cond = threading.Condition()
         self._deadline: float | None = None
         self._poked = False

@@ -273,17 +273,26 @@ def _insert(config: zenoh.Config, key: str, value: object) -> None:
     config.insert_json5(key, json.dumps(value))
 
 
+def zenoh_reason(error: Exception) -> str:
+    """Zenoh's error text without the Rust source path it ends with ("... at /root/.cargo/...
+    .rs:447.") and the endpoint wrappers ("Single(tcp/...)")."""
+    text = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(error)).strip()
+    return re.sub(r"Single\(([^)]*)\)", r"\1", text)
+
+
 def _open_failure(config: zenoh.Config, mode: str, timeout_s: float, error: Exception) -> str:
     if mode == "client":
         targets = _endpoints_of(config, "connect", mode)
         return (
             f"could not reach a Zenoh router at {targets} within {timeout_s:g} s: start the "
-            f"environment (the hub) first, or check --connect ({error})"
+            "environment (or the host's 'swarm router') first, or check --connect and that "
+            "its port is open ('swarm doctor --connect ...')"
         )
     targets = _endpoints_of(config, "listen", mode)
     return (
         f"could not open a Zenoh {mode} listening on {targets}: is the port already in use "
-        f"(another environment running)? pick a free port or check --listen ({error})"
+        "(another environment or router running), or the address not this machine's? pick a "
+        f"free port or check --listen ({zenoh_reason(error)})"
     )
 
 

@@ -28,7 +28,11 @@ class Door:
         try:
             robot, kind, msg = wire.decode_from_robot(key, payload, self.limits)
         except wire.ProtocolError as err:
-            self.reject(*_sender(key, self.membership), err.code, str(err), tick, now_s)
+            sender, kind = _sender(key, self.membership)
+            self.reject(sender, kind, err.code, str(err), tick, now_s)
+            peek = wire.peek_hello(payload) if err.code == "bad_version" else None
+            if kind == "hello" and peek is not None and peek["robot"] == sender:
+                return sender, "other_version", peek
             return None
         if kind != "hello" and not self.membership.is_member(robot, msg.nonce):
             why = (
@@ -37,7 +41,7 @@ class Door:
                 else f"robot {robot}'s message is not from its admitted process"
             )
             self.reject(robot, kind, "not_member", why, tick, now_s)
-            return None
+            return (robot, "lost", msg) if self.membership.rejoining(robot, msg.nonce) else None
         return robot, kind, msg
 
     def reject(

@@ -19,3 +19,8 @@ class BusError(EnvironmentError_):
 class PkiError(EnvironmentError_):
     """Certificates or keys of a secure run are missing, unreadable or do not match; the
     message names the file and how to make it."""
+
+
+class JoinTimeout(EnvironmentError_):
+    """Not every robot joined within the join timeout; the message lists the missing ids.
+    (Not TimeoutError: that is an OSError, which means a bad run description here.)"""

@@ -3,7 +3,10 @@
 Pure bookkeeping, no Zenoh. The environment controls membership: only ids
 ``0 .. capacity-1`` that hold a liveliness token are admitted, one process per
 id (a robot process is known by the random ``nonce`` of its hello); a second
-claimant of a member's id is refused, never swapped in.
+claimant of a member's id is refused, never swapped in, and so is a robot of
+another swarm version. A robot that left (its link was cut) is admitted again
+when it says hello again (a *rejoin*), from the next tick on; every join and
+leave goes into its timeline (the log's ``robots`` metadata).
 """
 
 from __future__ import annotations
@@ -11,15 +14,19 @@ from __future__ import annotations
 import numpy as np
 
 JOINED, AGAIN = "joined", "again"  # admit(): a new member; the member itself, saying hello again
+INVITE_EVERY_S = 1.0  # at most one rejoin invitation a second per robot
 
 
 class Membership:
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, version: str | None = None) -> None:
         self.capacity = capacity  # the run's robots: ids 0 .. capacity-1
+        self.version = version  # the swarm version robots must run (None: any)
         self.members: dict[int, dict] = {}  # id -> hello info, while a member
         self.joined: dict[int, dict] = {}  # every robot that ever joined: the `robots` metadata
+        self.timeline: dict[int, list[dict]] = {}  # id -> its joins and leaves, in order
         self.killed: set[int] = set()  # crashed by injection: never admitted again
         self.tokens: set[int] = set()  # ids whose liveliness token is alive
+        self._invited: dict[int, float] = {}  # id -> when it was last asked to rejoin
 
     def __contains__(self, robot: int) -> bool:
         return robot in self.members
@@ -49,6 +56,9 @@ class Membership:
             return "unknown_id", f"robot {robot} is not in this run (ids 0..{self.capacity - 1})"
         if robot in self.killed:
             return "killed", f"robot {robot} was crashed by the run's fault schedule"
+        theirs = info.get("version")
+        if self.version is not None and theirs != self.version:
+            return "bad_version", version_mismatch(self.version, theirs)
         member = self.members.get(robot)
         if member is not None:
             if member["nonce"] == nonce:
@@ -60,6 +70,10 @@ class Membership:
         if robot not in self.tokens:
             return "no_token", f"robot {robot} holds no liveliness token"
         self.joined[robot] = self.members[robot] = {**info, "nonce": nonce}
+        event = {k: v for k, v in info.items() if k not in ("version", "joined_tick")}
+        event = {"event": "join", "tick": info.get("joined_tick"), **event}
+        self.timeline.setdefault(robot, []).append(event)
+        self._invited.pop(robot, None)
         return JOINED, None
 
     def is_member(self, robot: int, nonce: int) -> bool:
@@ -68,13 +82,69 @@ class Membership:
         return member is not None and member["nonce"] == nonce
 
     def record(self) -> dict[int, dict]:
-        """Every robot that joined: host, pid, version, join tick (its nonce stays private)."""
-        return {r: {k: v for k, v in i.items() if k != "nonce"} for r, i in self.joined.items()}
+        """Every robot that joined: host, pid, version, address, join tick of its last join,
+        and its ``timeline`` of joins and leaves (its nonce stays private)."""
+        out = {}
+        for r, info in self.joined.items():
+            out[r] = {k: v for k, v in info.items() if k not in ("nonce", "rejoin", "restart")}
+            out[r]["timeline"] = self.timeline.get(r, [])
+        return out
 
-    def remove(self, robot: int) -> bool:
+    def remove(self, robot: int, tick: int | None = None, reason: str = "left") -> bool:
         """``robot`` is no longer a member (it left); False if it was not one."""
-        return self.members.pop(robot, None) is not None
+        if self.members.pop(robot, None) is None:
+            return False
+        self.timeline.setdefault(robot, []).append(
+            {"event": "leave", "tick": tick, "reason": reason}
+        )
+        return True
 
-    def kill(self, robot: int) -> None:
+    def kill(self, robot: int, tick: int | None = None) -> None:
         self.killed.add(robot)
-        self.remove(robot)
+        self.remove(robot, tick, "crashed (injected)")
+
+    def rejoining(self, robot: int, nonce: int | None) -> bool:
+        """``robot`` is one that left and may come back (not a member, never killed), and
+        ``nonce`` (if given) is its last admitted process's."""
+        info = self.joined.get(robot)
+        if info is None or robot in self.members or robot in self.killed:
+            return False
+        return nonce is None or info["nonce"] == nonce
+
+    def invite(self, robot: int, now_s: float) -> bool:
+        """Whether to ask ``robot`` to rejoin now: it may come back, and was not asked
+        within INVITE_EVERY_S."""
+        if not self.rejoining(robot, None):
+            return False
+        if now_s - self._invited.get(robot, -INVITE_EVERY_S) < INVITE_EVERY_S:
+            return False
+        self._invited[robot] = now_s
+        return True
+
+    def missing(self) -> list[int]:
+        """The run's ids that are not members."""
+        return [r for r in range(self.capacity) if r not in self.members]
+
+
+def version_mismatch(ours: str, theirs: object, wire: tuple[int, int] | None = None) -> str:
+    """Why a robot of another version is refused, naming both versions."""
+    if wire is not None:
+        return (
+            f"wire version mismatch: this environment speaks v{wire[0]} (swarm {ours}), the "
+            f"robot v{wire[1]} (swarm {theirs}); install the same swarm version on every machine"
+        )
+    return (
+        f"version mismatch: this environment runs swarm {ours}, the robot swarm {theirs}; "
+        "install the same swarm version on every machine"
+    )
+
+
+def id_ranges(ids: list[int]) -> str:
+    """``[0, 1, 2, 5, 7, 8]`` as ``0-2,5,7-8``."""
+    out: list[tuple[int, int]] = []
+    for i in sorted(ids):
+        if out and out[-1][1] == i - 1:
+            out[-1] = (out[-1][0], i)
+        else:
+            out.append((i, i))
+    return ",".join(f"{a}" if a == b else f"{a}-{b}" for a, b in out)

@@ -21,18 +21,20 @@ import zenoh
 
 from environment import bus, feedback, records, streams, world
 from environment import protocol as wire
+from environment.admission import Admission
 from environment.alarm import Alarm
 from environment.door import Door
 from environment.emulation import Emulation, crash_victims
+from environment.errors import JoinTimeout
 from environment.journal import Journal
-from environment.membership import AGAIN, JOINED, Membership
+from environment.membership import Membership, id_ranges
 from environment.recorder import Recorder
 from environment.streams import Purpose
 from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
 from environment.world import WorldParams
 
 
-class EnvironmentNode:
+class EnvironmentNode(Admission):
     def __init__(
         self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder, signer=None
     ):
@@ -51,7 +53,7 @@ class EnvironmentNode:
         )
         tasks, robots = np.arange(self.n_tasks), np.arange(self.expected)[:, None]
         self.noise_keys = streams.stream_key(self.seed, 0, Purpose.NOISE, robot=robots, task=tasks)
-        self.membership = Membership(self.expected)
+        self.membership = Membership(self.expected, wire.software_version())
         self.feedback: dict[int, tuple[int, int, int]] = {}  # id -> (tick, task, reward)
         self.sent = feedback.SentObservations()
         self.counters = Counters()
@@ -103,52 +105,6 @@ class EnvironmentNode:
         self.liveliness.append(sample)
         self.alarm.poke()
 
-    # --- membership ---------------------------------------------------------------------------
-
-    def _poll_liveliness(self) -> None:
-        while self.liveliness:
-            sample = self.liveliness.popleft()
-            try:
-                robot, _ = wire.parse_robot_key(str(sample.key_expr))
-            except wire.ProtocolError:
-                continue  # the environment's own token, or a stranger's
-            alive = sample.kind != zenoh.SampleKind.DELETE
-            self.membership.token(robot, alive)
-            if not alive and robot in self.membership:
-                self._remove(robot)
-                self.counters.count("leaves", robot)
-                self._fault("leave", robot, reason="liveliness token gone")
-
-    def _remove(self, robot: int) -> None:
-        self.membership.remove(robot)
-        self.feedback.pop(robot, None)
-        self.tally.forget(robot)
-
-    def _hello(self, robot: int, msg: wire.Hello) -> None:
-        info = {"pid": msg.pid, "host": msg.host, "version": msg.version}
-        outcome, reason = self._admit(robot, msg.nonce, info)
-        if outcome == JOINED:
-            self.counters.count("joins", robot)
-            self._fault("join", robot, **info)
-        if outcome in (JOINED, AGAIN):
-            welcome = wire.Welcome(robot, self.tick, msg.nonce, self._robot_config())
-            self._send(robot, "welcome", welcome)
-            return
-        self.door.reject(robot, "hello", outcome, reason, self.tick, time.monotonic())
-        if outcome in ("id_taken", "killed", "unknown_id"):  # tell that process why: it leaves
-            self._send(robot, "refuse", wire.Refuse(robot, msg.nonce, reason))
-
-    def _admit(self, robot: int, nonce: int, info: dict) -> tuple[str, str | None]:
-        info = {**info, "joined_tick": self.tick + 1}
-        outcome, reason = self.membership.admit(robot, nonce, info)
-        if outcome == "no_token":  # its token may have come in after the hello was taken
-            self._poll_liveliness()
-            outcome, reason = self.membership.admit(robot, nonce, info)
-        return outcome, reason
-
-    def _robot_config(self) -> dict:
-        return {**self.config, "faults": self.emu.faults()}
-
     # --- inbox --------------------------------------------------------------------------------
 
     def _handle(self, sample) -> None:
@@ -161,6 +117,10 @@ class EnvironmentNode:
         robot, kind, msg = admitted
         if kind == "hello":
             self._hello(robot, msg)
+        elif kind == "other_version":
+            self._other_version(robot, msg)
+        elif kind == "lost":
+            self._invite(robot, "the environment lost this robot (a cut link?)")
         elif kind == "choice":
             self._choice(robot, msg)
         else:
@@ -210,10 +170,12 @@ class EnvironmentNode:
         self.tally = Tally(-1, True, self.n_tasks)
         while len(self.membership) < self.expected:
             if time.monotonic() > deadline:
-                raise TimeoutError(
+                missing = id_ranges(self.membership.missing())
+                raise JoinTimeout(
                     f"only {len(self.membership)} of {self.expected} robots joined within "
-                    f"{self.emu.join_timeout_s:g} s: check that the robots can reach this "
-                    f"environment (--connect), or lower --robots"
+                    f"{self.emu.join_timeout_s:g} s; missing ids {missing}: start them "
+                    f"('swarm robot --ids {missing}' with this --run-id) and check that they "
+                    "can reach this environment (--connect; 'swarm doctor'), or lower --robots"
                 )
             self._poll_liveliness()
             for sample in self.inbox.take_queued([]):  # polled: see environment.alarm
@@ -329,7 +291,7 @@ class EnvironmentNode:
                 continue
             for robot in crash_victims(self.seed, tick, crash.count, list(self.membership.members)):
                 self._send(robot, "kill", wire.Kill(robot, tick))
-                self.membership.kill(robot)
+                self.membership.kill(robot, tick)
                 self._remove(robot)
                 self.counters.count("crashes", robot)
                 self._fault("crash", robot, injected=True)

@@ -14,6 +14,7 @@ Imports msgpack and the standard library only: robot processes load it.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -21,11 +22,11 @@ import msgpack
 
 from environment.schema import MAX_TASKS as MAX_TASKS
 from environment.schema import MAX_TEXT as MAX_TEXT
-from environment.schema import AnyMap, Field, Float, Int, Map, Numbers, Text
+from environment.schema import AnyMap, Bool, Field, Float, Int, Map, Numbers, Text
 from environment.schema import Limits as Limits
 from environment.schema import ProtocolError as ProtocolError
 
-VERSION = 2
+VERSION = 3  # 3: hello's address, rejoin and restart; control's rejoin
 PREFIX = "swarm"
 MAX_PAYLOAD = 64 * 1024  # bytes: larger payloads are refused (and counted) before decoding
 HUB_DROP_BYTES = 1 << 20  # and the hub's Zenoh low_pass_filter drops these unseen
@@ -49,6 +50,7 @@ class Message:
 
     kind: ClassVar[str]
     SCHEMA: ClassVar[dict[str, Field]]
+    ANY_VERSION: ClassVar[bool] = False  # read whatever the wire version (a refusal must be)
 
     def encode(self) -> bytes:
         body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -73,7 +75,7 @@ class Message:
             ) from None
         if not isinstance(body, dict):
             raise ProtocolError(f"{cls.kind}: expected a map, got {type(body).__name__}", "not_map")
-        if body.get("v") != VERSION:
+        if body.get("v") != VERSION and not (cls.ANY_VERSION and isinstance(body.get("v"), int)):
             raise ProtocolError(
                 f"{cls.kind}: schema version {body.get('v')!r:.20}, expected {VERSION}",
                 "bad_version",
@@ -92,6 +94,9 @@ class Message:
         return cls(**values)
 
 
+RESTARTS = ("keep", "fresh")
+COMMANDS = ("stop", "rejoin")
+
 # --- robot to environment -------------------------------------------------------------------
 
 
@@ -106,12 +111,18 @@ class Hello(Message):
         "host": Text(),
         "version": Text(max_len=64),
         "nonce": NONCE,
+        "address": Text(max_len=64),
+        "rejoin": Bool(),
+        "restart": Text(RESTARTS),
     }
     robot: int
     pid: int
     host: str
-    version: str
+    version: str  # the swarm package's: the environment refuses another one
     nonce: int  # this process's incarnation: the environment admits one per id
+    address: str = ""  # the robot's own address on its route to the environment
+    rejoin: bool = False  # it was welcomed before, lost its environment, and is back
+    restart: str = "keep"  # on a rejoin: "keep" its policy state, or start "fresh"
 
 
 @dataclass(frozen=True)
@@ -188,9 +199,12 @@ class Welcome(Message):
 
 @dataclass(frozen=True)
 class Refuse(Message):
-    """The environment refuses the robot process ``nonce`` (its id is taken, say); it leaves."""
+    """The environment refuses the robot process ``nonce`` (its id is taken, say); it leaves.
+
+    Read whatever its wire version, so that a robot of another version learns why."""
 
     kind: ClassVar[str] = "refuse"
+    ANY_VERSION: ClassVar[bool] = True
     SCHEMA: ClassVar = {"robot": ROBOT, "nonce": NONCE, "reason": Text(max_len=4 * MAX_TEXT)}
     robot: int
     nonce: int
@@ -235,10 +249,11 @@ class Kill(Message):
 
 @dataclass(frozen=True)
 class Control(Message):
-    """To one robot: ``stop`` ends its run."""
+    """To one robot: ``stop`` ends its run; ``rejoin``: the environment lost it (a cut link)
+    and asks it to say hello again."""
 
     kind: ClassVar[str] = "control"
-    SCHEMA: ClassVar = {"robot": ROBOT, "command": Text(("stop",)), "reason": Text()}
+    SCHEMA: ClassVar = {"robot": ROBOT, "command": Text(COMMANDS), "reason": Text()}
     robot: int
     command: str
     reason: str
@@ -265,6 +280,55 @@ def alive_key(run: str, robot: int | str) -> str:
 def topic_key(run: str, topic: str) -> str:
     """Environment to watchers: ``swarm/<run>/{world,fault,status}``."""
     return f"{PREFIX}/{run}/{topic}"
+
+
+RUN_ID_FORM = "letters, digits, '.', '_' or '-', starting with a letter or digit, up to 64"
+_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+
+
+def check_run_id(run_id: object) -> str:
+    """``run_id`` if it can name a run (a key expression chunk and a file name), else
+    ValueError saying what is allowed."""
+    if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
+        raise ValueError(f"a run id uses {RUN_ID_FORM}: {run_id!r:.80}")
+    return run_id
+
+
+def run_of_env_key(key: str) -> str | None:
+    """The run id of an environment's token key ``swarm/<run>/alive/env``, or None."""
+    parts = key.split("/")
+    ok = len(parts) == 4 and parts[0] == PREFIX and parts[2:] == ["alive", "env"]
+    return parts[1] if ok and _RUN_ID.match(parts[1]) else None
+
+
+def software_version() -> str:
+    """The installed swarm package's version (robots and environment must agree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("swarm")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def peek_hello(payload: bytes) -> dict | None:
+    """What a hello of another wire version says about its sender, read leniently:
+    ``robot``, ``nonce``, ``v`` and ``version`` if they have the expected types, else None.
+    Only to tell that sender why it is refused; nothing else is believed."""
+    if not isinstance(payload, bytes | bytearray) or len(payload) > MAX_PAYLOAD:
+        return None
+    try:
+        body = msgpack.unpackb(payload, raw=False, strict_map_key=True, **_UNPACK_LIMITS)
+    except Exception:  # noqa: BLE001 - msgpack raises several unrelated types
+        return None
+    if not isinstance(body, dict):
+        return None
+    want = {"robot": int, "nonce": int, "v": int, "version": str}
+    if not all(type(body.get(k)) is t for k, t in want.items()):
+        return None
+    if not (0 <= body["robot"] < MAX_ROBOTS and 0 <= body["nonce"] < 2**63):
+        return None
+    return {k: body[k] if t is int else body[k][:64] for k, t in want.items()}
 
 
 def parse_robot_key(key: str) -> tuple[int, str]:

@@ -68,6 +68,15 @@ class Int(Field):
         return value
 
 
+class Bool(Field):
+    def check(self, name, value, limits):
+        if not isinstance(value, bool):
+            raise ProtocolError(
+                f"field {name!r} must be true or false: {value!r:.60}", "wrong_type"
+            )
+        return value
+
+
 class Float(Field):
     def __init__(self, lo: float, hi: float) -> None:
         self.lo, self.hi = lo, hi

@@ -1,4 +1,9 @@
-"""`python -m robot`: run one robot process (the orchestrator and `swarm robot` start these)."""
+"""`python -m robot`: run one robot process (the orchestrator and `swarm robot` start these).
+
+Exit codes: 0 the run ended normally, 3 no Zenoh router reachable, 4 refused by
+the environment, 5 no environment (wrong run id, none in time, gone too long),
+130 interrupted.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +11,10 @@ import argparse
 import sys
 
 from environment import pki
+from environment import protocol as wire
 from environment.acl import robot_name
 from environment.errors import PkiError
-from robot.node import run_robot
+from robot.node import GIVE_UP_S, JOIN_TIMEOUT_S, run_robot
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -20,16 +26,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--id", type=int, required=True, help="this robot's id (>= 0)")
     parser.add_argument("--lease-ms", type=int, help="Zenoh lease: how soon a dead link is seen")
     parser.add_argument("--pki", help="a secure run's certificates (swarm pki init)")
+    parser.add_argument("--join-timeout-s", type=float, default=JOIN_TIMEOUT_S)
+    parser.add_argument("--give-up-s", type=float, default=GIVE_UP_S)
+    parser.add_argument("--restart", choices=wire.RESTARTS, default="keep")
     args = parser.parse_args(argv)
     if args.id < 0:
         parser.error(f"--id must be >= 0: {args.id}")
+    try:
+        wire.check_run_id(args.run_id)
+    except ValueError as err:
+        parser.error(f"--run-id: {err}")
+    if args.join_timeout_s <= 0 or args.give_up_s <= 0:
+        parser.error("--join-timeout-s and --give-up-s must be > 0")
     tls = None
     if args.pki:
         try:
             tls = pki.files(args.pki, robot_name(args.id))
         except PkiError as err:
             parser.error(str(err))
-    return run_robot(args.connect, args.run_id, args.id, args.lease_ms, tls)
+    return run_robot(
+        args.connect,
+        args.run_id,
+        args.id,
+        args.lease_ms,
+        tls,
+        join_timeout_s=args.join_timeout_s,
+        give_up_s=args.give_up_s,
+        restart=args.restart,
+    )
 
 
 if __name__ == "__main__":

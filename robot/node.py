@@ -6,8 +6,11 @@ to ``swarm/<run>/to/<id>/*``. Lean imports (no typer, rich or matplotlib), so
 thirty of them start fast on two cores.
 
 Lifecycle: declare a liveliness token, say hello until welcomed (the welcome
-carries the run's configuration), then answer observations until told to stop,
-killed (an injected crash), or the environment has been gone for a while.
+carries the run's configuration) or refused, then answer observations until
+told to stop, killed (an injected crash), or the environment has been gone
+longer than ``give_up_s``. When the environment comes back after losing it (a
+cut link), or asks it to, the robot says hello again (a *rejoin*), keeping its
+policy state or starting fresh (``restart``). Exit codes: ``robot.link``.
 """
 
 from __future__ import annotations
@@ -15,25 +18,27 @@ from __future__ import annotations
 import heapq
 import math
 import os
+import re
 import secrets
 import signal
 import socket
 import sys
-import threading
 import time
 
 import numpy as np
-import zenoh
 
 from environment import bus, pki
 from environment import protocol as wire
+from robot import link
 from robot import policy as core
 from robot.faults import FaultParams, Injector
+from robot.link import EnvLink, NoEnvironment
 
 HELLO_EVERY_S = 0.25
 JOIN_POLL_S = 0.005
-ENV_GONE_S = 5.0
-WARN_EVERY_S = 1.0  # leave when the environment's token has been gone this long
+WARN_EVERY_S = 1.0
+JOIN_TIMEOUT_S = 60.0  # as `swarm up --join-timeout-s`: start robots any time before it
+GIVE_UP_S = 120.0  # how long a robot waits for an environment it lost
 
 
 class Stop(Exception):
@@ -47,9 +52,23 @@ class Refused(Exception):
 class RobotNode:
     """One robot: its Zenoh entities, its policy state, its injected faults."""
 
-    def __init__(self, session, run_id: str, robot: int) -> None:
+    def __init__(
+        self,
+        session,
+        run_id: str,
+        robot: int,
+        *,
+        connect: str = "",
+        join_timeout_s: float = JOIN_TIMEOUT_S,
+        give_up_s: float = GIVE_UP_S,
+        restart: str = "keep",
+    ) -> None:
         self.run_id, self.robot = run_id, robot
-        self.session = session
+        self.session, self.connect, self.restart = session, connect, restart
+        self.join_deadline = time.monotonic() + join_timeout_s
+        self.join_timeout_s = join_timeout_s
+        self.rejoining = False  # lost and back: saying hello again until welcomed
+        self.next_hello = 0.0
         self.nonce = secrets.randbits(63)  # this process's incarnation, in every message it sends
         self.limits = wire.Limits()  # the task count is known once welcomed
         self.heard_tick = -1  # the newest tick the environment is known to have opened
@@ -60,30 +79,13 @@ class RobotNode:
         self.pub_choice = bus.declare_reliable_publisher(session, key("choice"))
         self.pub_report = bus.declare_reliable_publisher(session, key("report"))
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, robot))
-        self.env_seen_gone: float | None = None
-        self.env_watch = session.liveliness().declare_subscriber(
-            wire.alive_key(run_id, "env"), self._on_env_token, history=True
-        )
+        self.link = EnvLink(session, run_id, wire.to_robot_key(run_id, robot, "wake"), give_up_s)
         self.params: core.PolicyParams | None = None
         self.pending: list[tuple[float, int, str, object]] = []  # (due, seq, kind, item)
         self._seq = 0
         self.last_tick = -1
         self.last_feedback_tick = -1
         self.stopped = False
-
-    def _on_env_token(self, sample) -> None:  # a Zenoh callback: no blocking, no Zenoh calls
-        gone = sample.kind == zenoh.SampleKind.DELETE
-        self.env_seen_gone = time.monotonic() if gone else None
-        if gone:  # wake the blocked main loop later if the environment stays gone
-            timer = threading.Timer(ENV_GONE_S, self._env_gone)
-            timer.daemon = True
-            timer.start()
-
-    def _env_gone(self) -> None:
-        gone = self.env_seen_gone
-        if gone is not None and time.monotonic() - gone >= ENV_GONE_S * 0.99:
-            print(f"robot {self.robot}: the environment is gone; leaving", file=sys.stderr)
-            os.kill(os.getpid(), signal.SIGTERM)  # unwinds the main loop through Stop
 
     def _warn(self, text: str) -> None:
         """One line on stderr, at most one a second: a flood of bad messages is one count."""
@@ -97,19 +99,50 @@ class RobotNode:
 
     # --- lifecycle ------------------------------------------------------------------------
 
-    def join(self) -> None:
+    def _hello(self, rejoin: bool) -> bytes:
         host = socket.gethostname()[: wire.MAX_TEXT]
-        hello = wire.Hello(self.robot, os.getpid(), host, _version(), self.nonce).encode()
+        address = link.local_address(self.connect)
+        return wire.Hello(
+            self.robot, os.getpid(), host, wire.software_version(), self.nonce, address, rejoin,
+            self.restart,
+        ).encode()  # fmt: skip
+
+    def join(self) -> None:
+        """Say hello until welcomed; NoEnvironment when the run's environment cannot be
+        found (only other runs are visible, or nothing answers within the join timeout)."""
+        hello = self._hello(rejoin=False)
+        started, looked = time.monotonic(), False
         # Polls rather than a timed drain: a timed wait would leave a helper thread handing
         # over every later message (one thread switch more per tick; see environment.bus).
         next_hello = 0.0
         while self.params is None and not self.stopped:
-            if time.monotonic() >= next_hello:
+            now = time.monotonic()
+            if now >= next_hello:
                 self.pub_hello.put(hello)
-                next_hello = time.monotonic() + HELLO_EVERY_S
+                next_hello = now + HELLO_EVERY_S
             for sample in self.inbox.take_queued([]):
                 self._dispatch(sample)
+            if not looked and not self.link.present and now - started >= link.LOOK_S:
+                looked = True  # once: a wrong --run-id is answered at once
+                wrong = self.link.wrong_run(self.connect)
+                if wrong is not None:
+                    raise wrong
+            if now >= self.join_deadline:
+                raise NoEnvironment(self._no_answer())
             time.sleep(JOIN_POLL_S)
+
+    def _no_answer(self) -> str:
+        if not self.link.seen:
+            return (
+                f"no environment of run '{self.run_id}' appeared at {self.connect} within "
+                f"{self.join_timeout_s:g} s (--join-timeout-s); start 'swarm up' there, or "
+                "check --connect and --run-id ('swarm doctor')"
+            )
+        return (
+            f"the environment of run '{self.run_id}' never answered its hello within "
+            f"{self.join_timeout_s:g} s: does it run another swarm version? (this robot: "
+            f"swarm {wire.software_version()}, wire v{wire.VERSION})"
+        )
 
     def _welcome(self, msg: wire.Welcome) -> None:
         """Take the run's configuration; a welcome that is not for this process, or whose
@@ -141,6 +174,17 @@ class RobotNode:
             for sample in bus.drain(self.inbox, self._wait_s()):
                 self._dispatch(sample)
             self._release_due()
+            self._keep_in_touch()
+
+    def _keep_in_touch(self) -> None:
+        """Leave once the environment has been gone too long; say hello again once it is back."""
+        self.link.check_gone()
+        if self.link.take_came_back():
+            self.rejoining = True
+        if self.rejoining and self.link.present and time.monotonic() >= self.next_hello:
+            self.pub_hello.put(self._hello(rejoin=True))
+            self.next_hello = time.monotonic() + HELLO_EVERY_S
+            self.link.alarm.set(self.next_hello)
 
     def _wait_s(self) -> float | None:
         """Block until the next message, or until the next held (delayed) message is due."""
@@ -166,6 +210,8 @@ class RobotNode:
         if isinstance(msg, wire.Welcome):
             if self.params is None:
                 self._welcome(msg)
+            elif self.rejoining and msg.nonce == self.nonce:
+                self._rewelcome(msg)
         elif isinstance(msg, wire.Refuse):
             if msg.nonce == self.nonce:
                 raise Refused(msg.reason)
@@ -179,6 +225,21 @@ class RobotNode:
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
         elif isinstance(msg, wire.Control) and msg.command == "stop":
             self.stopped = True
+        elif isinstance(msg, wire.Control) and msg.command == "rejoin" and self.params is not None:
+            self.rejoining = True  # the environment lost this robot: say hello again
+
+    def _rewelcome(self, msg: wire.Welcome) -> None:
+        """Admitted again after a rejoin: counted from the environment's next tick, with the
+        state it kept or (``restart`` fresh) the initial one."""
+        self.rejoining = False
+        if self.restart == "fresh":
+            self.params = None
+            self._welcome(msg)
+            if self.params is None:  # a welcome it could not use: keep asking
+                self.rejoining = True
+                return
+        self.heard_tick = max(self.heard_tick, msg.tick)
+        print(f"robot {self.robot}: rejoined the run at tick {msg.tick + 1}", file=sys.stderr)
 
     def _receive_obs(self, obs: wire.Obs) -> None:
         if self.faults.lose_obs(obs.tick):
@@ -239,7 +300,7 @@ class RobotNode:
         bus.close_all(
             (
                 self.token,
-                self.env_watch,
+                *self.link.close(),
                 self.inbox,
                 self.pub_hello,
                 self.pub_choice,
@@ -248,27 +309,32 @@ class RobotNode:
         )
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("swarm")
-    except PackageNotFoundError:
-        return "0+unknown"
-
-
 def run_robot(
     connect: str,
     run_id: str,
     robot: int,
     lease_ms: int | None = None,
     tls: pki.TlsFiles | None = None,
+    *,
+    join_timeout_s: float = JOIN_TIMEOUT_S,
+    give_up_s: float = GIVE_UP_S,
+    restart: str = "keep",
+    report=None,
 ) -> int:
-    """The whole life of one robot process; returns its exit code (0 a normal end, 3 no bus,
-    4 refused by the environment). ``tls``: its certificate, for a secure run."""
+    """The whole life of one robot process; returns its exit code (``robot.link``: 0 a
+    normal end of run, 3 no bus, 4 refused, 5 no environment, 130 interrupted). ``tls``: its
+    certificate, for a secure run. ``report(robot, code, text)`` is told why it ended
+    (default: one line on stderr)."""
 
     def on_signal(signum, _frame):
         raise Stop(signal.Signals(signum).name)
+
+    def say(code: int, text: str) -> int:
+        if report is not None:
+            report(robot, code, text)
+        elif text:
+            print(f"robot {robot}: {text}", file=sys.stderr)
+        return code
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
@@ -277,19 +343,22 @@ def run_robot(
     try:
         session = bus.open_session(
             bus.make_config("client", connect=[connect], lease_ms=lease_ms, tls=tls),
-            timeout_s=15.0,
+            timeout_s=join_timeout_s,
         )
-        node = RobotNode(session, run_id, robot)
+        node = RobotNode(
+            session, run_id, robot, connect=connect, join_timeout_s=join_timeout_s,
+            give_up_s=give_up_s, restart=restart,
+        )  # fmt: skip
         node.run()
-        return 0
+        return say(link.EXIT_OK, "")
     except Stop:
-        return 0
+        return say(link.EXIT_INTERRUPTED, "")
     except Refused as err:
-        print(f"robot {robot}: the environment refused it: {err}", file=sys.stderr)
-        return 4
+        return say(link.EXIT_REFUSED, f"the environment refused it: {err}")
+    except NoEnvironment as err:
+        return say(link.EXIT_NO_ENV, str(err))
     except bus.BusError as err:
-        print(f"robot {robot}: {err}", file=sys.stderr)
-        return 3
+        return say(link.EXIT_NO_BUS, str(err))
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -297,3 +366,9 @@ def run_robot(
             node.close()
         if session is not None:
             session.close()
+
+
+def same_words(robot: int, text: str) -> str:
+    """``text`` with this robot's own id written as ``<id>``, so the same failure of many
+    robots reads as one line (``swarm robot`` groups them)."""
+    return re.sub(rf"\b(robot|id) {robot}\b", r"\1 <id>", text)

@@ -20,6 +20,8 @@ VALID = [
     wire.Obs(8, 3, [0.0, 1.5, 2.0, 3.0], 7, 2, 1),
     wire.Kill(3, 9),
     wire.Control(3, "stop", "run finished"),
+    wire.Control(3, "rejoin", "the environment lost this robot"),
+    wire.Hello(3, 4242, "lab-a", "0.1.0", NONCE, "10.0.0.3", True, "fresh"),
 ]
 
 

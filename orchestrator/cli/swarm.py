@@ -32,11 +32,11 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import analyze, experiment, pki, sim, up
+    from orchestrator.cli import analyze, experiment, pki, robots, sim, up
 
     app.command("sim")(sim.sim)
     app.command("up")(up.up)
-    app.command("robot")(up.robot)
+    app.command("robot")(robots.robot)
     app.command("analyze")(analyze.analyze)
     app.command("compare")(analyze.compare)
     app.add_typer(analyze.log_app, name="log")

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import signal
-import socket
 import sys
 import time
 from pathlib import Path
@@ -18,7 +16,6 @@ from environment.errors import ConfigError
 from orchestrator.cli import options as o
 
 EMU = "Emulation"
-_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 _LISTEN = re.compile(r"^(?P<host>[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
 
 
@@ -186,12 +183,7 @@ def up(
         )
     except ConfigError as err:
         raise typer.BadParameter(o.option_name(str(err))) from None
-    run_id = run_id or time.strftime("%Y%m%d-%H%M%S") + f"-s{seed}"
-    if not _RUN_ID.match(run_id):
-        raise typer.BadParameter(
-            f"use letters, digits, '.', '_' or '-' (up to 64), got {run_id!r}",
-            param_hint="'--run-id'",
-        )
+    run_id = check_run_id_option(run_id or time.strftime("%Y%m%d-%H%M%S") + f"-s{seed}")
     host, port = _parse_listen(listen)
     spawn = robots if spawn is None else spawn
     if spawn > robots:
@@ -203,10 +195,7 @@ def up(
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{run_id}.mcap"
     if log_path.exists():
-        raise typer.BadParameter(
-            f"{log_path} exists already; pick another --run-id or --log-dir",
-            param_hint="'--run-id'",
-        )
+        raise typer.BadParameter(log_exists(log_dir, run_id), param_hint="'--run-id'")
     from orchestrator.emulate.run import run_emulation
 
     summary = run_emulation(
@@ -227,8 +216,30 @@ def up(
         print_up_summary(summary)
     if summary.get("interrupted"):
         raise typer.Exit(130)
-    if summary.get("error"):
-        raise typer.Exit(1)
+    if summary.get("error"):  # the environment's own code: 3 no bus, 4 robots did not join
+        raise typer.Exit(summary.get("environment_exit_code") or 1)
+
+
+def check_run_id_option(run_id: str) -> str:
+    from environment.protocol import check_run_id
+
+    try:
+        return check_run_id(run_id)
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="'--run-id'") from None
+
+
+def log_exists(log_dir: Path, run_id: str) -> str:
+    """Why a run may not reuse ``run_id`` here, and a free one to use instead."""
+    n = 2
+    while (log_dir / f"{run_id}-{n}.mcap").exists():
+        n += 1
+    return (
+        f"{log_dir / (run_id + '.mcap')} exists already and is never overwritten: choose "
+        f"another run id on every machine (e.g. --run-id {run_id}-{n}), or another --log-dir; "
+        f"to continue that run after its environment died: swarm up --resume "
+        f"{log_dir / (run_id + '.mcap')}"
+    )
 
 
 def _check_security(pki_dir: Path | None, spawn: int, host: str) -> None:
@@ -250,61 +261,3 @@ def _check_security(pki_dir: Path | None, spawn: int, host: str) -> None:
         pki.check_run(pki_dir, spawn)
     except PkiError as err:
         raise typer.BadParameter(str(err), param_hint="'--pki'") from None
-
-
-def robot(
-    connect: Annotated[
-        str, typer.Option(help="The environment's endpoint, e.g. tcp/192.168.1.10:7447.")
-    ],
-    run_id: Annotated[str, typer.Option(help="The run to join (printed by 'swarm up').")],
-    ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
-    lease_ms: LeaseOpt = None,
-    pki_dir: PkiOpt = None,
-) -> None:
-    """Start robot processes on this machine for a run whose environment runs elsewhere."""
-    from environment.bus import check_endpoint
-    from orchestrator.emulate.launch import RobotFleet, parse_ids
-
-    try:
-        check_endpoint(connect, "connect")
-    except ValueError as err:
-        raise typer.BadParameter(str(err), param_hint="'--connect'") from None
-    try:
-        robot_ids = parse_ids(ids)
-    except ValueError as err:
-        raise typer.BadParameter(str(err), param_hint="'--ids'") from None
-    if pki_dir is not None:
-        from environment import pki
-        from environment.acl import robot_name
-        from environment.errors import PkiError
-
-        try:
-            for robot_id in robot_ids:
-                pki.files(pki_dir, robot_name(robot_id))
-        except PkiError as err:
-            raise typer.BadParameter(str(err), param_hint="'--pki'") from None
-        if not connect.startswith("tls/"):
-            raise typer.BadParameter(
-                f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
-                param_hint="'--connect'",
-            )
-    fleet = RobotFleet(
-        connect, run_id, lease_ms, None if pki_dir is None else str(pki_dir.resolve())
-    )
-    fleet.start(robot_ids)
-    print(
-        f"started {len(robot_ids)} robots on {socket.gethostname()} for run {run_id} at {connect}",
-        file=sys.stderr,
-    )
-    try:
-        while fleet.alive():
-            fleet.wait(0.5)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        codes = fleet.stop()
-    bad = {r: c for r, c in codes.items() if c not in (0, None, -signal.SIGKILL)}
-    if bad:
-        print(f"robots that failed (id: exit code): {bad}", file=sys.stderr)
-        raise typer.Exit(1)

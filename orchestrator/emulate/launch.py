@@ -42,37 +42,70 @@ def _stop_forkserver() -> None:
             stop()
 
 
-def _robot_main(connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir) -> None:
+def _robot_main(
+    connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir, options: dict, reports
+) -> None:
     from environment import pki
     from environment.acl import robot_name
-    from robot.node import run_robot
+    from robot.node import run_robot, same_words
+
+    def report(robot: int, code: int, text: str) -> None:
+        # one small write to a pipe shared by all robots: atomic (under PIPE_BUF)
+        reports.send((robot, code, same_words(robot, text)[:1500]))
 
     tls = None if pki_dir is None else pki.files(pki_dir, robot_name(robot))
-    sys.exit(run_robot(connect, run_id, robot, lease_ms, tls))
+    kwargs = dict(options, report=None if reports is None else report)
+    sys.exit(run_robot(connect, run_id, robot, lease_ms, tls, **kwargs))
 
 
 class RobotFleet:
     """The robot processes this machine runs for one run (``pki_dir``: a secure run's
-    certificates, each robot presenting its own)."""
+    certificates, each robot presenting its own). ``options``: run_robot's keyword options
+    (join_timeout_s, give_up_s, restart). With ``grouped``, each robot's last words come
+    back to this process (``last_words``) instead of going to stderr one robot at a time."""
 
     def __init__(
-        self, connect: str, run_id: str, lease_ms: int | None = None, pki_dir: str | None = None
+        self,
+        connect: str,
+        run_id: str,
+        lease_ms: int | None = None,
+        pki_dir: str | None = None,
+        *,
+        options: dict | None = None,
+        grouped: bool = False,
     ) -> None:
         self.connect, self.run_id, self.lease_ms = connect, run_id, lease_ms
-        self.pki_dir = pki_dir
+        self.pki_dir, self.options = pki_dir, dict(options or {})
         self.processes: dict[int, multiprocessing.Process] = {}
+        # a pipe rather than a queue: no semaphore for the resource tracker to lose
+        self._inbox, self._reports = (
+            _robot_context().Pipe(duplex=False) if grouped else (None, None)
+        )
+        self.words: dict[int, tuple[int, str]] = {}
 
     def start(self, ids: Iterable[int]) -> None:
         ctx = _robot_context()
         for robot in ids:
+            args = (self.connect, self.run_id, robot, self.lease_ms, self.pki_dir)
             proc = ctx.Process(
                 target=_robot_main,
-                args=(self.connect, self.run_id, robot, self.lease_ms, self.pki_dir),
+                args=(*args, self.options, self._reports),
                 name=f"robot-{robot}",
                 daemon=False,
             )
             proc.start()
             self.processes[robot] = proc
+
+    def last_words(self) -> dict[str, list[int]]:
+        """What the robots that ended said, each text with the ids that said it."""
+        while self._inbox is not None and self._inbox.poll():
+            robot, code, text = self._inbox.recv()
+            self.words[robot] = (code, text)
+        grouped: dict[str, list[int]] = {}
+        for robot, (_, text) in sorted(self.words.items()):
+            if text:
+                grouped.setdefault(text, []).append(robot)
+        return grouped
 
     def alive(self) -> int:
         return sum(p.is_alive() for p in self.processes.values())

@@ -59,7 +59,10 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
             time.sleep(0.05)
 
     def hello(robot, nonce=1, host="ghost"):
-        return _pack(robot=robot, pid=1, host=host, version="0", nonce=nonce)
+        return _pack(
+            robot=robot, pid=1, host=host, version=wire.software_version(), nonce=nonce,
+            address="", rejoin=False, restart="keep",
+        )  # fmt: skip
 
     try:
         wait(lambda: status.get("phase") == "waiting" and status.get("alive") == 4, "4 joins")

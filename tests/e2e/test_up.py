@@ -254,15 +254,16 @@ def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
     first = swarm.start("robot", *connect, "--ids", "3")
     wait_for(lambda w: len(w) > 20, "the run start")
     os.killpg(first.pid, signal.SIGINT)
-    assert swarm.wait(first, timeout=30).returncode == 0
+    assert swarm.wait(first, timeout=30).returncode == 130  # interrupted, not a normal end
     wait_for(lambda w: w and w[-1]["alive"] == 3, "robot 3 leave")
     stranger = swarm.run("robot", *connect, "--ids", "9", timeout=60)
-    assert stranger.returncode == 1 and "not in this run" in stranger.stderr, stranger.stderr
+    assert stranger.returncode == 4 and "not in this run" in stranger.stderr, stranger.stderr
+    assert stranger.stderr.count("not in this run") == 1  # one line, not one per robot
     late = swarm.start("robot", *connect, "--ids", "3")
     wait_for(lambda w: w and w[-1]["alive"] == 4, "robot 3 rejoin")
     wait_for(lambda w: len(w) > 20 + sum(x["alive"] == 4 for x in w), "robot 3 work")
     os.killpg(late.pid, signal.SIGINT)
-    assert swarm.wait(late, timeout=30).returncode == 0
+    assert swarm.wait(late, timeout=30).returncode == 130
     done = swarm.wait(up, timeout=90)
     assert done.returncode == 0, done.stderr[-2000:]
     log = read_log(path)

@@ -83,7 +83,10 @@ samples = st.tuples(keys, payloads) | _on_its_key(f"swarm/{RUN}/robot")
 @given(messages=st.lists(samples, min_size=1, max_size=8))
 @example(  # always: a member's hello and its choice, so the property also covers what gets in
     messages=[
-        (f"swarm/{RUN}/robot/0/hello", wire.Hello(0, 1, "h", "0", NONCE).encode()),
+        (
+            f"swarm/{RUN}/robot/0/hello",
+            wire.Hello(0, 1, "h", wire.software_version(), NONCE).encode(),
+        ),
         (f"swarm/{RUN}/robot/0/choice", wire.Choice(0, 0, 1, [1.0] * 4, 0, 0, NONCE).encode()),
     ]
 )

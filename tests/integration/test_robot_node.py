@@ -24,7 +24,7 @@ def hub():
     session = bus.open_session(bus.make_config("router", listen=[bus.endpoint("127.0.0.1", port)]))
     procs: list[subprocess.Popen] = []
 
-    def spawn(robot: int) -> subprocess.Popen:
+    def spawn(robot: int, *extra: str) -> subprocess.Popen:
         proc = subprocess.Popen(
             [
                 sys.executable,
@@ -36,6 +36,7 @@ def hub():
                 RUN,
                 "--id",
                 str(robot),
+                *extra,
             ],
             stderr=subprocess.PIPE,
             text=True,
@@ -103,26 +104,94 @@ def test_a_robot_joins_decides_with_the_core_and_stops(hub):
     assert "ignored a bad obs message" in proc.stderr.read()
 
 
-def test_a_robot_leaves_when_the_environment_is_gone(hub):
+def welcome(session, robot: int, hello, tick: int = -1) -> None:
+    msg = wire.Welcome(robot, tick, hello.nonce, CONFIG)
+    session.put(wire.to_robot_key(RUN, robot, "welcome"), msg.encode())
+
+
+def test_a_robot_leaves_when_the_environment_has_been_gone_give_up_s(hub):
     session, inbox, spawn = hub
     token = session.liveliness().declare_token(wire.alive_key(RUN, "env"))
-    proc = spawn(0)
+    proc = spawn(0, "--give-up-s", "2")
     _, hello = next_message(inbox, "hello")
-    session.put(
-        wire.to_robot_key(RUN, 0, "welcome"), wire.Welcome(0, -1, hello.nonce, CONFIG).encode()
-    )
+    welcome(session, 0, hello)
     time.sleep(0.5)
     token.undeclare()
-    assert proc.wait(20) == 0
-    assert "the environment is gone" in proc.stderr.read()
+    started = time.monotonic()
+    assert proc.wait(20) == 5  # no environment: not a normal end of run
+    assert time.monotonic() - started >= 1.5
+    assert "has been gone 2 s (--give-up-s)" in proc.stderr.read()
 
 
-def test_a_robot_exits_cleanly_on_sigterm(hub):
+def test_a_robot_whose_environment_comes_back_says_hello_again(hub):
+    """Its token gone and back (a cut link): a hello with rejoin, the same process; then it
+    answers from the tick the welcome names, with the state it kept."""
+    session, inbox, spawn = hub
+    token = session.liveliness().declare_token(wire.alive_key(RUN, "env"))
+    proc = spawn(2, "--restart", "keep")
+    _, hello = next_message(inbox, "hello")
+    assert not hello.rejoin and hello.address == "127.0.0.1"
+    welcome(session, 2, hello)
+    token.undeclare()
+    time.sleep(0.5)
+    token = session.liveliness().declare_token(wire.alive_key(RUN, "env"))
+    _, again = next_message(inbox, "hello")
+    assert again.rejoin and again.restart == "keep" and again.nonce == hello.nonce
+    welcome(session, 2, again, tick=40)
+    time.sleep(0.3)
+    session.put(wire.to_robot_key(RUN, 2, "obs"), wire.Obs(41, 2, [1.0] * 4, -1, -1, 0).encode())
+    assert next_message(inbox, "choice")[1].tick == 41  # beyond its old ticks: it took the welcome
+    session.put(wire.to_robot_key(RUN, 2, "control"), wire.Control(2, "stop", "end").encode())
+    assert proc.wait(10) == 0
+    assert "rejoined the run at tick 41" in proc.stderr.read()
+    token.undeclare()
+
+
+def test_a_robot_asked_to_rejoin_says_hello_again(hub):
+    session, inbox, spawn = hub
+    token = session.liveliness().declare_token(wire.alive_key(RUN, "env"))
+    proc = spawn(4, "--restart", "fresh")
+    _, hello = next_message(inbox, "hello")
+    welcome(session, 4, hello)
+    time.sleep(0.3)
+    session.put(
+        wire.to_robot_key(RUN, 4, "control"), wire.Control(4, "rejoin", "lost you").encode()
+    )
+    _, again = next_message(inbox, "hello")
+    assert again.rejoin and again.restart == "fresh"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(10) == 130
+    token.undeclare()
+
+
+def test_a_robot_with_a_wrong_run_id_names_the_runs_it_can_see(hub):
+    session, _, spawn = hub
+    tokens = [
+        session.liveliness().declare_token(wire.alive_key(r, "env")) for r in ("lab1", "lab2")
+    ]
+    proc = spawn(0)  # run node-test: no environment of that run here
+    assert proc.wait(20) == 5
+    err = proc.stderr.read()
+    assert "no environment for run 'node-test'" in err and "lab1, lab2" in err, err
+    assert "Check --run-id" in err
+    for token in tokens:
+        token.undeclare()
+
+
+def test_a_robot_gives_up_at_its_join_timeout(hub):
+    _, inbox, spawn = hub
+    proc = spawn(1, "--join-timeout-s", "2")
+    next_message(inbox, "hello")
+    assert proc.wait(20) == 5
+    assert "no environment of run 'node-test' appeared" in proc.stderr.read()
+
+
+def test_a_robot_exits_130_on_sigterm(hub):
     _, inbox, spawn = hub
     proc = spawn(1)
     next_message(inbox, "hello")
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(10) == 0
+    assert proc.wait(10) == 130  # interrupted: not a normal end of run
 
 
 def test_a_robot_believes_only_what_is_addressed_to_it(hub):

@@ -167,6 +167,7 @@ def test_the_robot_process_and_the_environment_stay_apart():
     allowed_for_robot = {"environment", "environment.streams", "environment.protocol"}
     allowed_for_robot |= {"environment.bus", "environment.fifo", "environment.errors"}
     allowed_for_robot |= {"environment.pki", "environment.acl"}  # file paths; no crypto on import
+    allowed_for_robot |= {"environment.alarm"}  # a session-local wake: zenoh and threading only
     for name, path in modules().items():
         targets = {t for t in imports(path) if t.split(".")[0] in TOP}
         if name.startswith("environment"):

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from environment import protocol as wire
 from environment.digest import LogDigest
-from environment.membership import AGAIN, JOINED, Membership
+from environment.membership import AGAIN, INVITE_EVERY_S, JOINED, Membership, id_ranges
 from environment.rejections import Rejections
 from tests.strategies import LIMITS, VALID, msgpack_values, near_valid_maps
 
@@ -133,6 +133,65 @@ def test_membership_admits_token_holders_once_and_refuses_claimants():
     m.kill(1)
     assert m.admit(1, 13, {"pid": 3, "host": "c"})[0] == "killed"
     assert "nonce" not in m.record()[1]
+
+
+def test_a_robot_that_left_rejoins_and_its_timeline_says_so():
+    m = Membership(capacity=3, version="1.0")
+    m.token(2, alive=True)
+    info = {"pid": 5, "host": "b", "version": "1.0", "address": "10.0.0.2", "joined_tick": 0}
+    assert m.admit(2, 21, info) == (JOINED, None)
+    assert not m.rejoining(2, 21)  # a member
+    assert m.remove(2, tick=40, reason="liveliness token gone")
+    assert m.rejoining(2, 21) and not m.rejoining(2, 22)  # only its last process is recognised
+    assert m.invite(2, now_s=10.0) and not m.invite(2, now_s=10.0 + INVITE_EVERY_S / 2)
+    assert m.invite(2, now_s=10.0 + INVITE_EVERY_S)
+    again = {**info, "joined_tick": 45, "rejoin": True, "restart": "fresh"}
+    assert m.admit(2, 21, again) == (JOINED, None)
+    timeline = m.record()[2]["timeline"]
+    assert [e["event"] for e in timeline] == ["join", "leave", "join"]
+    assert [e["tick"] for e in timeline] == [0, 40, 45]
+    assert timeline[2]["rejoin"] and timeline[2]["restart"] == "fresh"
+    assert timeline[0]["address"] == "10.0.0.2" and "nonce" not in timeline[0]
+    assert m.record()[2]["joined_tick"] == 45 and "nonce" not in m.record()[2]
+    assert not m.invite(1, now_s=99.0)  # never joined: nothing to rejoin
+    m.kill(2, tick=50)
+    assert not m.rejoining(2, 21) and m.timeline[2][-1]["reason"] == "crashed (injected)"
+    assert m.missing() == [0, 1, 2]
+
+
+def test_another_swarm_version_is_refused_naming_both():
+    m = Membership(capacity=2, version="1.0")
+    m.token(0, alive=True)
+    code, reason = m.admit(0, 1, {"pid": 1, "host": "a", "version": "0.9"})
+    assert code == "bad_version" and "swarm 1.0" in reason and "swarm 0.9" in reason
+
+
+def test_id_ranges_read_as_a_human_would_write_them():
+    assert id_ranges([0, 1, 2, 5, 7, 8]) == "0-2,5,7-8"
+    assert id_ranges([3]) == "3" and id_ranges([]) == ""
+
+
+def test_a_hello_of_another_wire_version_is_read_only_to_say_why():
+    old = msgpack.packb({"v": 2, "robot": 4, "nonce": 9, "version": "0.0.1", "pid": 1})
+    assert wire.peek_hello(old) == {"robot": 4, "nonce": 9, "v": 2, "version": "0.0.1"}
+    for bad in (b"\xc1", msgpack.packb([1]), msgpack.packb({"v": 2, "robot": "4"}), b"x" * 70000):
+        assert wire.peek_hello(bad) is None
+    with pytest.raises(wire.ProtocolError) as err:
+        wire.Hello.decode(old)
+    assert err.value.code == "bad_version"
+    refuse = msgpack.packb({"v": 99, "robot": 4, "nonce": 9, "reason": "wire version mismatch"})
+    assert wire.Refuse.decode(refuse).reason == "wire version mismatch"  # any version reads it
+
+
+@pytest.mark.parametrize("run_id", ["lab1", "a", "lab-1.b_2", "x" * 64])
+def test_run_ids_that_name_a_run(run_id):
+    assert wire.check_run_id(run_id) == run_id
+
+
+@pytest.mark.parametrize("run_id", ["lab 1", "", "-x", "a/b", "a*", "x" * 65, "é", None, 3])
+def test_run_ids_that_cannot(run_id):
+    with pytest.raises(ValueError, match="a run id uses"):
+        wire.check_run_id(run_id)
 
 
 def test_rejections_are_bounded_whatever_strangers_send():

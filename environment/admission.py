@@ -1,0 +1,89 @@
+"""The environment's side of membership on the bus: tokens, hellos, leaves and rejoins.
+
+A mixin of :class:`environment.node.EnvironmentNode` (it uses the node's
+session, membership, door, journal and tick); every rule it applies is in the
+pure :mod:`environment.membership`. Kept apart so the node stays one tick's
+worth of code.
+
+- A token that goes while its robot is a member: the robot *leaves* (logged).
+- A hello: admitted (a *join*, a *rejoin* if it says so), welcomed again (the
+  member itself), or refused with the reason, which the robot prints and exits on
+  (an id outside the run or taken, a crashed id, another swarm version).
+- A robot that left and is heard from again (its token is back, or a message
+  from its last admitted process arrives) is asked to rejoin (``control``
+  ``rejoin``, at most once a second): it says hello again and counts from the
+  next tick.
+"""
+
+from __future__ import annotations
+
+import time
+
+import zenoh
+
+from environment import protocol as wire
+from environment.membership import AGAIN, JOINED, version_mismatch
+
+REFUSED = ("id_taken", "killed", "unknown_id", "bad_version")  # the process is told why
+
+
+class Admission:
+    def _poll_liveliness(self) -> None:
+        while self.liveliness:
+            sample = self.liveliness.popleft()
+            try:
+                robot, _ = wire.parse_robot_key(str(sample.key_expr))
+            except wire.ProtocolError:
+                continue  # the environment's own token, or a stranger's
+            alive = sample.kind != zenoh.SampleKind.DELETE
+            self.membership.token(robot, alive)
+            if not alive and robot in self.membership:
+                self._remove(robot, "liveliness token gone")
+                self.counters.count("leaves", robot)
+                self._fault("leave", robot, reason="liveliness token gone")
+            elif alive:
+                self._invite(robot, "your liveliness token is back")
+
+    def _remove(self, robot: int, reason: str = "left") -> None:
+        self.membership.remove(robot, self.tick, reason)
+        self.feedback.pop(robot, None)
+        self.tally.forget(robot)
+
+    def _invite(self, robot: int, why: str) -> None:
+        """Ask a robot that left, and is heard from again, to say hello again."""
+        if self.membership.invite(robot, time.monotonic()):
+            self._send(robot, "control", wire.Control(robot, "rejoin", why))
+
+    def _hello(self, robot: int, msg: wire.Hello) -> None:
+        info = {"pid": msg.pid, "host": msg.host, "version": msg.version}
+        info |= {"address": msg.address}
+        if msg.rejoin:
+            info |= {"rejoin": True, "restart": msg.restart}
+        outcome, reason = self._admit(robot, msg.nonce, info)
+        if outcome == JOINED:
+            self.counters.count("joins", robot)
+            self._fault("join", robot, **info)
+        if outcome in (JOINED, AGAIN):
+            welcome = wire.Welcome(robot, self.tick, msg.nonce, self._robot_config())
+            self._send(robot, "welcome", welcome)
+            return
+        self.door.reject(robot, "hello", outcome, reason, self.tick, time.monotonic())
+        if outcome in REFUSED:  # tell that process why: it leaves
+            self._send(robot, "refuse", wire.Refuse(robot, msg.nonce, reason))
+
+    def _admit(self, robot: int, nonce: int, info: dict) -> tuple[str, str | None]:
+        info = {**info, "joined_tick": self.tick + 1}
+        outcome, reason = self.membership.admit(robot, nonce, info)
+        if outcome == "no_token":  # its token may have come in after the hello was taken
+            self._poll_liveliness()
+            outcome, reason = self.membership.admit(robot, nonce, info)
+        return outcome, reason
+
+    def _other_version(self, robot: int, peek: dict) -> None:
+        """A hello of another wire version: refuse it, naming both versions."""
+        ours = (wire.VERSION, peek["v"])
+        reason = version_mismatch(self.membership.version, peek["version"], ours)
+        self._send(robot, "refuse", wire.Refuse(robot, peek["nonce"], reason))
+
+    def _robot_config(self) -> dict:
+        return {**self.config, "faults": self.emu.faults()}

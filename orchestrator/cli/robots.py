@@ -1,0 +1,126 @@
+"""`swarm robot`: robot processes on this machine for a run whose environment runs elsewhere."""
+
+from __future__ import annotations
+
+import collections
+import signal
+import socket
+import sys
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from orchestrator.cli.up import LeaseOpt, PkiOpt, check_run_id_option
+
+
+class Restart(StrEnum):
+    keep = "keep"
+    fresh = "fresh"
+
+
+def robot(
+    connect: Annotated[
+        str, typer.Option(help="The environment's endpoint, e.g. tcp/192.168.1.10:7447.")
+    ],
+    run_id: Annotated[str, typer.Option(help="The run to join (printed by 'swarm up').")],
+    ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
+    lease_ms: LeaseOpt = None,
+    pki_dir: PkiOpt = None,
+    join_timeout_s: Annotated[
+        float,
+        typer.Option(
+            min=1.0,
+            help="Give up when no environment of the run has welcomed a robot by then "
+            "(start robots any time before the environment's own --join-timeout-s).",
+        ),
+    ] = 60.0,
+    give_up_s: Annotated[
+        float,
+        typer.Option(
+            min=1.0,
+            help="How long a robot waits for an environment it lost (a cut link, a dead "
+            "environment host) before it leaves.",
+        ),
+    ] = 120.0,
+    restart: Annotated[
+        Restart,
+        typer.Option(help="On a rejoin: keep the robot's learnt state, or start fresh."),
+    ] = Restart.keep,
+) -> None:
+    """Start robot processes on this machine for a run whose environment runs elsewhere.
+
+    Exits 0 after a normal end of run; otherwise with the robots' code (3 no router
+    reachable, 4 refused, 5 no environment) and one line per distinct failure."""
+    from environment.bus import check_endpoint
+    from orchestrator.emulate.launch import RobotFleet, parse_ids
+
+    run_id = check_run_id_option(run_id)
+    try:
+        check_endpoint(connect, "connect")
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="'--connect'") from None
+    try:
+        robot_ids = parse_ids(ids)
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="'--ids'") from None
+    if pki_dir is not None:
+        _check_robot_pki(pki_dir, robot_ids, connect)
+    options = {"join_timeout_s": join_timeout_s, "give_up_s": give_up_s}
+    options["restart"] = restart.value
+    pki_path = None if pki_dir is None else str(pki_dir.resolve())
+    fleet = RobotFleet(connect, run_id, lease_ms, pki_path, options=options, grouped=True)
+    fleet.start(robot_ids)
+    print(
+        f"started {len(robot_ids)} robots on {socket.gethostname()} for run {run_id} at {connect}",
+        file=sys.stderr,
+    )
+    said: dict[str, set[int]] = {}
+    interrupted = False
+    try:
+        while fleet.alive():
+            fleet.wait(0.5)
+            _say_new(fleet, said)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        codes = fleet.stop()
+        _say_new(fleet, said)
+    if interrupted:
+        raise typer.Exit(130)
+    bad = {r: c for r, c in codes.items() if c != 0}
+    if bad:
+        print(f"robots that did not end normally (id: exit code): {bad}", file=sys.stderr)
+        common = collections.Counter(c for c in bad.values() if c is not None and c > 0)
+        raise typer.Exit(common.most_common(1)[0][0] if common else 1)
+
+
+def _say_new(fleet, said: dict[str, set[int]]) -> None:
+    """Print each robots' failure once, as one line for all the ids that said it."""
+    from environment.membership import id_ranges
+
+    for text, ids in fleet.last_words().items():
+        new = set(ids) - said.setdefault(text, set())
+        if new:
+            said[text] |= new
+            which = id_ranges(sorted(new))
+            print(f"robot{'s' if len(new) > 1 else ''} {which}: {text}", file=sys.stderr)
+
+
+def _check_robot_pki(pki_dir: Path, robot_ids: list[int], connect: str) -> None:
+    from environment import pki
+    from environment.acl import robot_name
+    from environment.errors import PkiError
+
+    try:
+        for robot_id in robot_ids:
+            pki.files(pki_dir, robot_name(robot_id))
+    except PkiError as err:
+        raise typer.BadParameter(str(err), param_hint="'--pki'") from None
+    if not connect.startswith("tls/"):
+        raise typer.BadParameter(
+            f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
+            param_hint="'--connect'",
+        )
