@@ -11,9 +11,10 @@ other robots split between b and c (the real `swarm up` and `swarm robot`).
     python benchmarks/bench_lan.py --measure lockstep --robots 30,100
 
 ``cut``: an asynchronous run (20 ms ticks); once it ticks, host b's link goes
-down. Printed: when each of b's robots was logged gone (s after the cut), whether
-any robot of another host was logged gone, and the hub's largest gap between two
-ticks after the cut. ``--rx N`` sets ``ZENOH_RUNTIME='(rx: (worker_threads: N))'``
+down for ``--cut-s`` (30 s). Printed: when each of b's robots was logged gone (s
+after the cut), whether any robot of another host was logged gone, the hub's
+largest gap between two ticks after the cut, and when b's robots rejoined (s after
+the link came back). ``--rx N`` sets ``ZENOH_RUNTIME='(rx: (worker_threads: N))'``
 in the environment (the run's own sizing otherwise).
 
 ``lockstep``: ticks/s of a lockstep run over the three hosts beside the same run
@@ -71,7 +72,12 @@ def _robot_args(hub: str, run: str, lo: int, hi: int, lease: list[str]) -> list[
 
 
 def measure_cut(
-    robots: int, rx: int | None, lease_ms: int | None, logs: Path, lockstep: bool = False
+    robots: int,
+    rx: int | None,
+    lease_ms: int | None,
+    logs: Path,
+    lockstep: bool = False,
+    cut_s: float = 30.0,
 ) -> dict:
     lease = [] if lease_ms is None else ["--lease-ms", str(lease_ms)]
     env = dict(os.environ)
@@ -98,6 +104,9 @@ def measure_cut(
                 time.sleep(0.2)
             cut_ns = time.time_ns()
             hosts.cut("b")
+            time.sleep(cut_s)
+            hosts.restore("b")
+            restored_ns = time.time_ns()
             time.sleep(25 if lease_ms is not None else 45)
             procs[0].send_signal(2)
             procs[0].wait(60)
@@ -109,6 +118,10 @@ def measure_cut(
     b_lo, b_hi = split[1][1], split[1][2]
     gone = sorted((m.log_time_ns - cut_ns) / 1e9 for m in leaves if b_lo <= m.data["robot"] <= b_hi)
     others = sorted(m.data["robot"] for m in leaves if not b_lo <= m.data["robot"] <= b_hi)
+    joins = [m for m in iter_messages(path, topics="/fault") if m.data["kind"] == "join"]
+    back = sorted(
+        (m.log_time_ns - restored_ns) / 1e9 for m in joins if m.data["detail"].get("rejoin")
+    )
     times = [m.log_time_ns for m in _worlds(path) if m.log_time_ns >= cut_ns - 100_000_000]
     gaps = [(b - a) / 1e9 for a, b in zip(times, times[1:], strict=False)]
     return {
@@ -118,6 +131,8 @@ def measure_cut(
         "cut_robots": b_hi - b_lo + 1,
         "logged_gone_s": [round(g, 2) for g in gone],
         "others_gone": others,
+        "cut_s": cut_s,
+        "rejoined_s_after_restore": [round(t, 2) for t in back],
         "max_tick_gap_s": round(max(gaps), 3) if gaps else None,
     }
 
@@ -171,6 +186,7 @@ def main() -> int:
     )
     parser.add_argument("--no-lease", action="store_true", help="Zenoh's default 10 s lease")
     parser.add_argument("--lockstep", action="store_true", help="cut: a lockstep run")
+    parser.add_argument("--cut-s", type=float, default=30.0, help="cut: how long b is cut")
     parser.add_argument("--ticks", type=int, default=1000, help="lockstep: ticks per run")
     args = parser.parse_args()
     why = unavailable()
@@ -181,7 +197,7 @@ def main() -> int:
         for n in (int(x) for x in args.robots.split(",")):
             if args.measure == "cut":
                 lease = None if args.no_lease else 1000
-                result = measure_cut(n, args.rx, lease, Path(tmp), args.lockstep)
+                result = measure_cut(n, args.rx, lease, Path(tmp), args.lockstep, args.cut_s)
             else:
                 result = measure_lockstep(n, Path(tmp), args.ticks)
             print(json.dumps(result), flush=True)

@@ -21,6 +21,7 @@ import time
 
 import zenoh
 
+from environment import bus
 from environment import protocol as wire
 from environment.membership import AGAIN, JOINED, version_mismatch
 
@@ -63,6 +64,7 @@ class Admission:
         if outcome == JOINED:
             self.counters.count("joins", robot)
             self._fault("join", robot, **info)
+            bus.unlinger_sockets()  # its link is open by now: never let its close() block
         if outcome in (JOINED, AGAIN):
             welcome = wire.Welcome(robot, self.tick, msg.nonce, self._robot_config())
             self._send(robot, "welcome", welcome)

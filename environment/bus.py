@@ -22,6 +22,8 @@ import json
 import os
 import re
 import socket
+import stat
+import struct
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -119,6 +121,11 @@ def make_config(
     _insert(config, "scouting/multicast/enabled", False)
     _insert(config, "listen/endpoints", listen)
     _insert(config, "connect/endpoints", connect)
+    if mode == "client":
+        # After a lost link a client retries its router 1, 2, 4, 4, ... s apart by default:
+        # every second instead, so a robot is back about a second after its cable (docs/lan.md).
+        retry = {"period_init_ms": 1000, "period_max_ms": 1000, "period_increase_factor": 2}
+        _insert(config, "connect/retry", retry)
     if mode == "router":
         # Gossip only tells a router about other nodes; never let it dial them. With
         # nothing to scout for, the scouting delay (500 ms) would only slow open().
@@ -224,6 +231,40 @@ def size_rx_runtime(links: int) -> str | None:
     threads = max(RX_THREADS_MIN, min(RX_THREADS_MAX, int(links) + 2))
     os.environ["ZENOH_RUNTIME"] = f"(rx: (worker_threads: {threads}))"
     return os.environ["ZENOH_RUNTIME"]
+
+
+def unlinger_sockets() -> int:
+    """Turn SO_LINGER off on this process's TCP sockets (Zenoh's links); returns how many.
+
+    Zenoh sets a 10 s linger on each link, so the close() of a link to a dead peer, which
+    Zenoh does on a runtime worker, blocks that worker up to 10 s; tasks queued behind it
+    (other links' lease checks) wait too, however many workers there are. With linger off,
+    close() returns at once and the kernel still sends what it can. Linux (/proc) only; a
+    no-op elsewhere. Each socket is reached through a duplicate of its descriptor, never
+    closed under Zenoh.
+    """
+    try:
+        fds = [int(fd) for fd in os.listdir("/proc/self/fd")]
+    except OSError:
+        return 0
+    off = struct.pack("ii", 0, 0)
+    done = 0
+    for fd in fds:
+        try:
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+                continue
+            with socket.socket(fileno=os.dup(fd)) as sock:
+                if sock.type != socket.SOCK_STREAM or sock.family not in _INET:
+                    continue
+                if sock.getsockopt(socket.SOL_SOCKET, socket.SO_LINGER, 8) != off:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, off)
+                    done += 1
+        except OSError:
+            continue  # closed meanwhile, or not ours to change
+    return done
+
+
+_INET = (socket.AF_INET, socket.AF_INET6)
 
 
 def declare_fifo_subscriber(

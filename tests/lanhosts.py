@@ -85,13 +85,19 @@ class LabHosts:
         _ip("-n", self.ns[host], "link", "set", self.dev[host], "up")
 
     def lossy(self, host: str, probability: float) -> None:
-        """Drop ``probability`` of the host's packets each way (iptables, inside the host)."""
+        """Drop ``probability`` of the host's packets each way (iptables, inside the host);
+        needs iptables (Debian's package of that name)."""
         for chain in ("INPUT", "OUTPUT"):
             subprocess.run(
                 [*self.exec_prefix(host), "iptables", "-A", chain, "-m", "statistic",
                  "--mode", "random", "--probability", str(probability), "-j", "DROP"],
                 check=True, capture_output=True, text=True,
             )  # fmt: skip
+
+    def lossless(self, host: str) -> None:
+        """Remove the host's iptables rules (they also go with the namespace)."""
+        for chain in ("INPUT", "OUTPUT"):
+            subprocess.run([*self.exec_prefix(host), "iptables", "-F", chain], capture_output=True)
 
     def pids(self) -> list[int]:
         out = []

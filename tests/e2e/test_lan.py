@@ -1,191 +1,148 @@
-"""Several machines on a LAN: the environment on one host, robots on another.
+"""A lab LAN of three hosts: the environment on a, robots on a, b and c.
 
-The hosts are network namespaces this test creates (joined by a veth pair, on
-addresses that exist only inside them) and removes afterwards, even on failure.
+The hosts are network namespaces on one bridge (tests/lanhosts.py), made once
+for this module and removed afterwards, even on failure; every process in them
+is killed with them. Each test uses its own port.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
-import subprocess
 import time
-import uuid
+import warnings
 
 import pytest
 
-from orchestrator.analysis.logread import iter_messages
+from orchestrator.analysis.conformance import trace_differences
+from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
+from orchestrator.analysis.runlog import run_metadata
 from tests.e2e.conftest import live_worlds
+from tests.lanhosts import LabHosts, unavailable
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
 
-HUB_ADDR, ROBOT_ADDR = "10.213.77.1", "10.213.77.2"
+
+@pytest.fixture(scope="module")
+def lab():
+    why = unavailable()
+    if why:
+        pytest.skip(why)
+    with LabHosts(3) as hosts:
+        yield hosts
 
 
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
+def _up(swarm, lab, port: int, run: str, logs, *args: str):
+    return swarm.start(
+        "up", "--listen", f"{lab.addr['a']}:{port}", "--run-id", run, "--log-dir", str(logs),
+        "--quiet", "--json", *args, netns=lab.ns["a"],
+    )  # fmt: skip
 
 
-@pytest.fixture
-def two_hosts():
-    if os.geteuid() != 0 or shutil.which("ip") is None:
-        pytest.skip("needs root and iproute2 to make network namespaces")
-    tag = uuid.uuid4().hex[:6]
-    hub, robots = f"swarm-hub-{tag}", f"swarm-bots-{tag}"
-    made: list[str] = []
-    try:
-        for ns in (hub, robots):
-            try:
-                _ip("netns", "add", ns)
-            except subprocess.CalledProcessError as err:
-                pytest.skip(f"cannot make a network namespace here: {err.stderr.strip()}")
-            made.append(ns)
-            _ip("-n", ns, "link", "set", "lo", "up")
-        _ip(
-            "link",
-            "add",
-            f"vh{tag}",
-            "netns",
-            hub,
-            "type",
-            "veth",
-            "peer",
-            "name",
-            f"vr{tag}",
-            "netns",
-            robots,
-        )
-        _ip("-n", hub, "addr", "add", f"{HUB_ADDR}/30", "dev", f"vh{tag}")
-        _ip("-n", robots, "addr", "add", f"{ROBOT_ADDR}/30", "dev", f"vr{tag}")
-        _ip("-n", hub, "link", "set", f"vh{tag}", "up")
-        _ip("-n", robots, "link", "set", f"vr{tag}", "up")
-        yield hub, robots, f"vr{tag}"
-    finally:
-        for ns in made:
-            pids = subprocess.run(
-                ["ip", "netns", "pids", ns], capture_output=True, text=True
-            ).stdout.split()
-            for pid in pids:
-                subprocess.run(["kill", "-9", pid], capture_output=True)
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+def _robots(swarm, lab, host: str, port: int, run: str, ids: str, *args: str):
+    connect = f"tcp/{lab.addr['a']}:{port}"
+    return swarm.start(
+        "robot", "--connect", connect, "--run-id", run, "--ids", ids, *args, netns=lab.ns[host]
+    )
 
 
-def test_robots_on_another_host_join_over_tcp(swarm, tmp_path, two_hosts):
-    hub, robots, _ = two_hosts
+def _faults(path, kind: str) -> list:
+    """The /fault records of ``kind``, from a log that may still be written (torn till then)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TornLogWarning)
+        return [m for m in iter_messages(path, topics="/fault") if m.data["kind"] == kind]
+
+
+def test_lockstep_over_three_hosts_equals_the_simulator(swarm, tmp_path, lab):
     logs = tmp_path / "logs"
-    up = swarm.start(
-        "up",
-        "--robots",
-        "6",
-        "--spawn",
-        "2",
-        "--listen",
-        f"{HUB_ADDR}:7447",
-        "--run-id",
-        "lan",
-        "--log-dir",
-        str(logs),
-        "--quiet",
-        "--json",
-        "--lockstep",
-        "--loads",
-        "20,20,20,20",
-        "--join-timeout-s",
-        "60",
-        netns=hub,
-    )
-    remote = swarm.start(
-        "robot",
-        "--connect",
-        f"tcp/{HUB_ADDR}:7447",
-        "--run-id",
-        "lan",
-        "--ids",
-        "2-5",
-        netns=robots,
-    )
+    model = ("--robots", "9", "--lockstep", "--loads", "40,40,40,40", "--seed", "5")
+    up = _up(swarm, lab, 7451, "three", logs, *model, "--spawn", "3")
+    b = _robots(swarm, lab, "b", 7451, "three", "3-5")
+    c = _robots(swarm, lab, "c", 7451, "three", "6-8")
     done = swarm.wait(up, timeout=120)
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads(done.stdout.strip().splitlines()[-1])
-    assert summary["cleared"] and summary["joins"] == 6 and summary["rejected"] == 0
-    robots_done = swarm.wait(remote, timeout=30)
-    assert robots_done.returncode == 0, robots_done.stderr[-2000:]
-    joins = [
-        m.data
-        for m in iter_messages(logs / "lan.mcap", topics="/fault")
-        if m.data["kind"] == "join"
-    ]
-    assert sorted(j["robot"] for j in joins) == list(range(6))
+    assert summary["cleared"] and summary["joins"] == 9 and summary["rejected"] == 0
+    for remote in (b, c):
+        assert swarm.wait(remote, timeout=30).returncode == 0  # a normal end of run
+    path = logs / "three.mcap"
+    _, cfg = run_metadata(path)
+    assert trace_differences(path, cfg) == []
+    robots = json.loads(read_metadata(path)["robots"]["3"])
+    assert robots["address"] == lab.addr["b"] and robots["timeline"][0]["event"] == "join"
     assert not swarm.leftovers()
 
 
-def test_a_cut_link_is_seen_and_the_run_goes_on(swarm, tmp_path, two_hosts):
-    """`ip link set down` on the robots' host: the hub keeps ticking and logs them gone.
-
-    Measured here with --lease-ms 1000: two of the three robots are seen gone after 1.0 s,
-    the third after ~11 s (as with Zenoh's default 10 s lease); the bound below allows that.
-    """
-    hub, robots, link = two_hosts
+def test_a_cut_host_costs_its_robots_and_they_rejoin(swarm, tmp_path, lab):
+    """Host b (10 of 30 robots) is cut for 4 s: its 10 are logged gone within 2 s, nobody
+    else is, the hub never stops ticking; restored, the 10 rejoin and count again."""
     logs = tmp_path / "logs"
     path = logs / "cut.mcap"
-    up = swarm.start(
-        "up",
-        "--robots",
-        "3",
-        "--spawn",
-        "0",
-        "--listen",
-        f"{HUB_ADDR}:7447",
-        "--run-id",
-        "cut",
-        "--log-dir",
-        str(logs),
-        "--quiet",
-        "--json",
-        "--tick-ms",
-        "20",
-        "--max-ticks",
-        "100000",
-        "--arrivals",
-        "3",
-        "--arrival-decay",
-        "0",
-        "--lease-ms",
-        "1000",
-        netns=hub,
-    )
-    remote = swarm.start(
-        "robot",
-        "--connect",
-        f"tcp/{HUB_ADDR}:7447",
-        "--run-id",
-        "cut",
-        "--ids",
-        "0-2",
-        "--lease-ms",
-        "1000",
-        netns=robots,
-    )
-
-    deadline = time.monotonic() + 60
-    while len(live_worlds(path)) < 30:
+    lease = ("--lease-ms", "1000")
+    model = ("--robots", "30", "--spawn", "10", "--tick-ms", "20", "--max-ticks", "100000")
+    up = _up(swarm, lab, 7452, "cut", logs, *model, "--arrivals", "3", "--arrival-decay", "0", *lease)  # fmt: skip
+    b = _robots(swarm, lab, "b", 7452, "cut", "10-19", *lease)
+    c = _robots(swarm, lab, "c", 7452, "cut", "20-29", *lease)
+    deadline = time.monotonic() + 90
+    while len(live_worlds(path)) < 50:
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.2)
-    _ip("-n", robots, "link", "set", link, "down")
-    cut_tick = len(live_worlds(path))
-    deadline = time.monotonic() + 40
-    while live_worlds(path)[-1]["alive"] > 0:
-        assert time.monotonic() < deadline, "the cut link was never noticed"
-        time.sleep(0.2)
-    gone_tick = len(live_worlds(path))
+    cut_ns = time.time_ns()
+    lab.cut("b")
+    try:
+        time.sleep(4.0)
+    finally:
+        lab.restore("b")
+    restored_ns = time.time_ns()
+    deadline = time.monotonic() + 60
+    while sum(f.data["detail"].get("rejoin", False) for f in _faults(path, "join")) < 10:
+        assert time.monotonic() < deadline, "the cut robots never rejoined"
+        time.sleep(0.5)
+    time.sleep(2.0)  # some ticks with them back
     os.killpg(up.pid, signal.SIGINT)
     assert swarm.wait(up, timeout=60).returncode == 130
-    assert swarm.wait(remote, timeout=60).returncode == 0  # the robots leave by themselves
-    leaves = [m.data for m in iter_messages(path, topics="/fault") if m.data["kind"] == "leave"]
-    assert sorted(f["robot"] for f in leaves) == [0, 1, 2]
+    for remote in (b, c):
+        assert swarm.wait(remote, timeout=30).returncode == 0  # told to stop: a normal end
+
+    leaves = _faults(path, "leave")
+    assert sorted(f.data["robot"] for f in leaves) == list(range(10, 20)), "only b's robots left"
+    gone_s = [(f.log_time_ns - cut_ns) / 1e9 for f in leaves]
+    assert max(gone_s) < 2.0, gone_s
     times = [m.log_time_ns for m in iter_messages(path, topics="/world")]
-    assert max(b - a for a, b in zip(times[cut_tick:], times[cut_tick + 1 :], strict=False)) < 0.5e9
-    assert gone_tick - cut_tick < 30 * 1000 / 20  # within 30 s of ticks at 20 ms
+    after = [t for t in times if t >= cut_ns]
+    assert max(b - a for a, b in zip(after, after[1:], strict=False)) < 1.5e9
+    rejoins = [f for f in _faults(path, "join") if f.data["detail"].get("rejoin")]
+    assert sorted(f.data["robot"] for f in rejoins) == list(range(10, 20))
+    assert all(
+        f.log_time_ns > restored_ns and f.data["detail"]["restart"] == "keep" for f in rejoins
+    )
+    back = max(f.data["tick"] for f in rejoins)
+    for robot in range(10, 20):
+        counted = [
+            m.data for m in iter_messages(path, topics=f"/robot/{robot}/choice")
+            if m.data["in_time"] or m.data.get("late")
+        ]  # fmt: skip
+        assert any(c["counted_tick"] > back for c in counted), f"robot {robot} never counted again"
+    timeline = json.loads(read_metadata(path)["robots"]["15"])["timeline"]
+    assert [e["event"] for e in timeline] == ["join", "leave", "join"]
+    assert timeline[2]["rejoin"] and timeline[0]["address"] == lab.addr["b"]
+    assert not swarm.leftovers()
+
+
+def test_one_percent_packet_loss_on_a_host_keeps_lockstep_equal(swarm, tmp_path, lab):
+    logs = tmp_path / "logs"
+    lab.lossy("c", 0.01)
+    try:
+        model = ("--robots", "6", "--lockstep", "--loads", "30,30,30,30", "--seed", "8")
+        up = _up(swarm, lab, 7453, "lossy", logs, *model, "--spawn", "3", "--timeout-ms", "20000")
+        c = _robots(swarm, lab, "c", 7453, "lossy", "3-5")
+        done = swarm.wait(up, timeout=180)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert swarm.wait(c, timeout=30).returncode == 0
+    finally:
+        lab.lossless("c")
+    path = logs / "lossy.mcap"
+    _, cfg = run_metadata(path)
+    assert trace_differences(path, cfg) == []
     assert not swarm.leftovers()
