@@ -106,6 +106,8 @@ def _say_new(fleet, said: dict[str, set[int]]) -> None:
         if new:
             said[text] |= new
             which = id_ranges(sorted(new))
+            if len(new) == 1:
+                text = text.replace("<id>", which)
             print(f"robot{'s' if len(new) > 1 else ''} {which}: {text}", file=sys.stderr)
 
 

@@ -9,12 +9,17 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
+import subprocess
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import pytest
 
+from environment import protocol as wire
 from orchestrator.analysis.conformance import trace_differences
 from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
 from orchestrator.analysis.runlog import run_metadata
@@ -22,6 +27,7 @@ from tests.e2e.conftest import live_worlds
 from tests.lanhosts import LabHosts, unavailable
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -131,6 +137,8 @@ def test_a_cut_host_costs_its_robots_and_they_rejoin(swarm, tmp_path, lab):
 
 
 def test_one_percent_packet_loss_on_a_host_keeps_lockstep_equal(swarm, tmp_path, lab):
+    if shutil.which("iptables") is None:
+        pytest.skip("needs iptables (Debian package 'iptables') for real packet loss")
     logs = tmp_path / "logs"
     lab.lossy("c", 0.01)
     try:
@@ -145,4 +153,90 @@ def test_one_percent_packet_loss_on_a_host_keeps_lockstep_equal(swarm, tmp_path,
     path = logs / "lossy.mcap"
     _, cfg = run_metadata(path)
     assert trace_differences(path, cfg) == []
+    assert not swarm.leftovers()
+
+
+HELLO_OF_ANOTHER_VERSION = """
+import sys, time, msgpack, zenoh
+from environment import bus, protocol as wire
+run, connect, wire_v, version = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+s = bus.open_session(bus.make_config("client", connect=[connect]))
+token = s.liveliness().declare_token(wire.alive_key(run, 4))
+inbox = bus.declare_fifo_subscriber(s, wire.to_robot_key(run, 4, "refuse"))
+hello = dict(v=wire_v, robot=4, pid=1, host="old", version=version, nonce=77, address="",
+             rejoin=False, restart="keep")
+deadline = time.monotonic() + 20
+while time.monotonic() < deadline:
+    s.put(wire.robot_key(run, 4, "hello"), msgpack.packb(hello))
+    for sample in bus.drain(inbox, 0.25):
+        print(wire.Refuse.decode(sample.payload.to_bytes()).reason)
+        sys.exit(0)
+sys.exit(1)
+"""
+
+
+def test_wrong_flags_over_the_lan_get_a_clear_answer_at_once(swarm, tmp_path, lab):
+    """Robots started before their environment; a stranger id, a wrong run id, another
+    version and an id taken twice, each answered with its message and exit code."""
+    logs = tmp_path / "logs"
+    port, run = 7454, "flags"
+    early = _robots(swarm, lab, "b", port, run, "0-2")  # before the environment exists
+    time.sleep(3.0)
+    up = _up(swarm, lab, port, run, logs, "--robots", "6", "--spawn", "0", "--join-timeout-s", "60", "--lockstep", "--loads", "30,30,30,30")  # fmt: skip
+
+    stranger = swarm.wait(_robots(swarm, lab, "c", port, run, "9"), timeout=60)
+    assert stranger.returncode == 4, stranger.stderr
+    assert (
+        "robot 9: the environment refused it: robot 9 is not in this run (ids 0..5)"
+        in stranger.stderr
+    )
+
+    wrong = swarm.wait(_robots(swarm, lab, "c", port, "flgas", "3"), timeout=30)
+    assert wrong.returncode == 5, wrong.stderr
+    assert (
+        "no environment for run 'flgas'" in wrong.stderr and "the runs there: flags" in wrong.stderr
+    )
+
+    for wire_v, version in ((2, "0.0.1"), (3, "9.9.9")):
+        script = [*lab.exec_prefix("c"), sys.executable, "-c", HELLO_OF_ANOTHER_VERSION]
+        said = subprocess.run(
+            [*script, run, f"tcp/{lab.addr['a']}:{port}", str(wire_v), version],
+            capture_output=True, text=True, timeout=60, cwd=ROOT,
+        )  # fmt: skip
+        assert said.returncode == 0, said.stderr[-2000:]
+        assert "swarm 9.9.9" in said.stdout or "v2 (swarm 0.0.1)" in said.stdout, said.stdout
+        assert wire.software_version() in said.stdout
+
+    twins = _robots(swarm, lab, "c", port, run, "2-5")  # 2 is b's already
+    done = swarm.wait(up, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads(done.stdout.strip().splitlines()[-1])["joins"] == 6
+    assert swarm.wait(early, timeout=30).returncode == 0
+    twin = swarm.wait(twins, timeout=30)
+    assert twin.returncode == 4, twin.stderr
+    assert "robot 2: the environment refused it: robot id 2 is taken by pid" in twin.stderr
+    assert "give each host its own --ids" in twin.stderr
+    hosts = {
+        json.loads(v)["address"] for v in read_metadata(logs / f"{run}.mcap")["robots"].values()
+    }
+    assert hosts == {lab.addr["b"], lab.addr["c"]}  # neither host lost from the metadata
+    assert not swarm.leftovers()
+
+
+def test_a_join_timeout_names_the_missing_ids_and_the_log_is_never_overwritten(
+    swarm, tmp_path, lab
+):
+    logs = tmp_path / "logs"
+    args = ("--robots", "4", "--spawn", "1", "--join-timeout-s", "3")
+    first = swarm.wait(_up(swarm, lab, 7455, "late", logs, *args), timeout=60)
+    assert first.returncode == 4, first.stderr[-2000:]
+    assert "only 1 of 4 robots joined within 3 s; missing ids 1-3" in first.stderr
+    assert "swarm robot --ids 1-3" in first.stderr
+    again = swarm.wait(_up(swarm, lab, 7455, "late", logs, *args), timeout=60)
+    assert again.returncode == 2
+    assert "exists already and is never overwritten" in again.stderr
+    assert "--run-id late-2" in again.stderr
+    for command in (("up", "--run-id", "lab 1"), ("robot", "--connect", "tcp/10.0.0.1:7447", "--ids", "1", "--run-id", "lab 1")):  # fmt: skip
+        bad = swarm.run(*command, timeout=30)
+        assert bad.returncode == 2 and "a run id uses letters, digits" in bad.stderr, bad.stderr
     assert not swarm.leftovers()
