@@ -19,6 +19,7 @@ from functools import lru_cache
 import numpy as np
 
 from orchestrator.analysis.delivery import message_counts, staleness
+from orchestrator.analysis.membership import membership_summary
 from orchestrator.analysis.runlog import COUNTED, RunLog
 from orchestrator.config import RunConfig
 from orchestrator.stats import summarize
@@ -40,6 +41,7 @@ EMULATED_MEASURES = (
     ("rejected", "messages rejected", True),
     ("staleness_ticks", "staleness (ticks)", True),
     ("delay_ms", "injected delay per choice (ms)", True),
+    ("rejoins", "robots rejoined", None),
 )
 
 
@@ -188,7 +190,9 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
         msgs, stale = message_counts(run), staleness(run)
         out["messages"], out["staleness"] = msgs, stale
         total = msgs["total"]
+        out["membership"] = membership_summary(run)
         out.update(
+            rejoins=out["membership"]["rejoins"],
             lost=total.get("lost", 0),
             delayed=total.get("delayed", 0),
             rejected=total.get("rejected", 0),

@@ -87,6 +87,7 @@ def print_analysis(result: dict) -> None:
     _print_tasks(console, runs)
     if emulated:
         _print_messages(console, runs)
+        _print_membership(console, runs)
     if any(not r["cleared"] for r in runs):
         console.print(
             "[yellow]Some runs did not clear; their makespan is the ticks they ran "
@@ -94,6 +95,21 @@ def print_analysis(result: dict) -> None:
         )
     if result.get("plot"):
         console.print(f"plot written to {result['plot']}")
+
+
+def _print_membership(console: Console, runs: list[dict]) -> None:
+    """One line per run: joins, rejoins, leaves, who left, and from which hosts."""
+    from environment.membership import id_ranges
+
+    for r in runs:
+        m = r.get("membership")
+        if not m:
+            continue
+        left = f"; left: robots {id_ranges(m['left'])}" if m["left"] else ""
+        console.print(
+            f"membership of {_name(r)}: {m['joins']} joins ({m['rejoins']} rejoins), "
+            f"{m['leaves']} leaves{left}; from {', '.join(m['hosts'])}"
+        )
 
 
 def _interval(s: dict, digits: int = 2) -> str:

@@ -133,6 +133,12 @@ def test_a_cut_host_costs_its_robots_and_they_rejoin(swarm, tmp_path, lab):
     timeline = json.loads(read_metadata(path)["robots"]["15"])["timeline"]
     assert [e["event"] for e in timeline] == ["join", "leave", "join"]
     assert timeline[2]["rejoin"] and timeline[0]["address"] == lab.addr["b"]
+    analyzed = swarm.run("analyze", str(path), "--json", timeout=120)
+    assert analyzed.returncode == 0, analyzed.stderr
+    membership = json.loads(analyzed.stdout)["runs"][0]["membership"]
+    assert membership["rejoins"] == 10 and membership["left"] == list(range(10, 20))
+    assert membership["hosts"] == sorted(lab.addr.values())
+    assert [e["event"] for e in membership["timeline"]["15"]] == ["join", "leave", "join"]
     assert not swarm.leftovers()
 
 
