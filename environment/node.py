@@ -68,6 +68,7 @@ class EnvironmentNode(Admission):
         self.journal = Journal(session, run_id, recorder, self.algorithm, self.n_tasks)
         self.robots_on = [0] * self.n_tasks
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
+        self.version_token = session.liveliness().declare_token(wire.version_key(run_id))
         self.alive_sub = session.liveliness().declare_subscriber(
             f"{wire.PREFIX}/{run_id}/alive/*", self._on_liveliness, history=True
         )
@@ -348,6 +349,7 @@ class EnvironmentNode(Admission):
                 self.inbox,
                 self.alive_sub,
                 self.token,
+                self.version_token,
                 self.pub_world,
                 self.journal,
                 *self.obs_pubs.values(),

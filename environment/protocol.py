@@ -294,6 +294,31 @@ def check_run_id(run_id: object) -> str:
     return run_id
 
 
+def version_key(run: str) -> str:
+    """The environment's second token, ``swarm/<run>/version/v<wire>/<swarm version>``: what
+    it speaks, for ``swarm doctor`` to read without asking anything of the run."""
+    return f"{PREFIX}/{run}/version/v{VERSION}/{_key_safe(software_version())}"
+
+
+def parse_version_key(key: str) -> tuple[str, int, str] | None:
+    """(run, wire version, swarm version) of a version token's key, or None."""
+    parts = key.split("/")
+    if (
+        len(parts) != 5
+        or parts[0] != PREFIX
+        or parts[2] != "version"
+        or not _RUN_ID.match(parts[1])
+    ):
+        return None
+    if not (parts[3][:1] == "v" and parts[3][1:].isdigit() and len(parts[3]) <= 8):
+        return None
+    return parts[1], int(parts[3][1:]), parts[4][:64]
+
+
+def _key_safe(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._+-]", "_", text) or "unknown"
+
+
 def run_of_env_key(key: str) -> str | None:
     """The run id of an environment's token key ``swarm/<run>/alive/env``, or None."""
     parts = key.split("/")

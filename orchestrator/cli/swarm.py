@@ -32,11 +32,13 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import analyze, experiment, pki, robots, sim, up
+    from orchestrator.cli import analyze, doctor, experiment, pki, robots, router, sim, up
 
     app.command("sim")(sim.sim)
     app.command("up")(up.up)
     app.command("robot")(robots.robot)
+    app.command("router")(router.router)
+    app.command("doctor")(doctor.doctor)
     app.command("analyze")(analyze.analyze)
     app.command("compare")(analyze.compare)
     app.add_typer(analyze.log_app, name="log")

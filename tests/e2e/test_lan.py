@@ -246,3 +246,57 @@ def test_a_join_timeout_names_the_missing_ids_and_the_log_is_never_overwritten(
         bad = swarm.run(*command, timeout=30)
         assert bad.returncode == 2 and "a run id uses letters, digits" in bad.stderr, bad.stderr
     assert not swarm.leftovers()
+
+
+def test_robots_behind_a_router_per_host_run_as_if_direct(swarm, tmp_path, lab):
+    """`swarm router` on b and c; their robots connect to it; the run equals the simulator,
+    and `swarm doctor` through a router sees the run, its version and its robots."""
+    logs = tmp_path / "logs"
+    port, run = 7456, "routed"
+    hub = f"tcp/{lab.addr['a']}:{port}"
+    routers = [
+        swarm.start("router", "--connect", hub, "--listen", "tcp/127.0.0.1:7448", netns=lab.ns[h])
+        for h in ("b", "c")
+    ]
+    model = ("--robots", "6", "--spawn", "2", "--lockstep", "--loads", "30,30,30,30", "--seed", "2")
+    up = _up(swarm, lab, port, run, logs, *model)
+    local = "tcp/127.0.0.1:7448"
+    deadline = time.monotonic() + 60
+    while True:  # the router and the environment take a moment to start
+        seen = swarm.wait(swarm.start("doctor", "--connect", local, "--run-id", run, netns=lab.ns["c"]), 60)  # fmt: skip
+        if seen.returncode == 0 or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    b = swarm.start("robot", "--connect", local, "--run-id", run, "--ids", "2-3", netns=lab.ns["b"])
+    c = swarm.start("robot", "--connect", local, "--run-id", run, "--ids", "4-5", netns=lab.ns["c"])
+    done = swarm.wait(up, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads(done.stdout.strip().splitlines()[-1])["joins"] == 6
+    for remote in (b, c):
+        assert swarm.wait(remote, timeout=30).returncode == 0
+    path = logs / f"{run}.mcap"
+    _, cfg = run_metadata(path)
+    assert trace_differences(path, cfg) == []
+    assert f"run '{run}': swarm {wire.software_version()}, wire v{wire.VERSION}" in seen.stdout, seen.stdout  # fmt: skip
+    assert f"run '{run}' is here" in seen.stdout and "robots in" in seen.stdout
+    for r in routers:
+        os.killpg(r.pid, signal.SIGINT)
+        assert swarm.wait(r, timeout=30).returncode == 130
+    assert not swarm.leftovers()
+
+
+def test_doctor_names_the_usual_failures(swarm, tmp_path, lab):
+    nobody = f"tcp/{lab.addr['a']}:7457"  # host a, nothing listening
+    absent = "tcp/10.213.78.99:7447"  # on the lab's network, no such host
+    refused = swarm.wait(swarm.start("doctor", "--connect", nobody, netns=lab.ns["b"]), 60)
+    assert refused.returncode == 1 and "nothing listens on port 7457" in refused.stdout
+    gone = swarm.wait(swarm.start("doctor", "--connect", absent, netns=lab.ns["b"]), 60)
+    assert gone.returncode == 1, gone.stdout
+    assert "no route to 10.213.78.99" in gone.stdout or "no answer from" in gone.stdout
+    lab.lossy("c", 1.0) if shutil.which("iptables") else pytest.skip("needs iptables")
+    try:  # a firewall that drops everything
+        walled = swarm.wait(swarm.start("doctor", "--connect", nobody, netns=lab.ns["c"]), 60)
+    finally:
+        lab.lossless("c")
+    assert walled.returncode == 1 and "a firewall drops the traffic" in walled.stdout
+    assert not swarm.leftovers()

@@ -1,0 +1,46 @@
+"""`swarm doctor`: is this endpoint reachable, and what runs are there? Plain words.
+
+Exit code 0 when every check passed, 1 when one found a problem (each line says
+what to do about it), 2 for a bad option.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+
+def doctor(
+    connect: Annotated[
+        str, typer.Option(help="The endpoint robots would connect to, e.g. tcp/192.168.1.10:7447.")
+    ],
+    run_id: Annotated[
+        str | None, typer.Option(help="The run you expect there (checks that it is).")
+    ] = None,
+    listen: Annotated[
+        str | None,
+        typer.Option(help="Also check that this machine can listen on HOST:PORT (for 'swarm up')."),
+    ] = None,
+) -> None:
+    """Check an endpoint: reachability, round-trip time, versions, the runs and robots there,
+    and the usual failures (wrong address, port in use, firewall, wrong run id, version)."""
+    from environment.bus import check_endpoint
+    from orchestrator.cli.up import _parse_listen, check_run_id_option
+    from orchestrator.emulate.probe import probe
+
+    try:
+        check_endpoint(connect, "connect")
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="'--connect'") from None
+    if run_id is not None:
+        check_run_id_option(run_id)
+    if listen is not None:
+        _parse_listen(listen)
+    report = probe(connect, run_id, listen)
+    for finding in report.findings:
+        mark = "ok " if finding.ok else "!! "
+        typer.echo(mark + finding.text)
+    if not report.ok:
+        raise typer.Exit(1)
+    typer.echo(f"all checks passed for {connect}")
