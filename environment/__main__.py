@@ -15,7 +15,7 @@ import os
 import signal
 import sys
 
-from environment import bus, pki
+from environment import bus, checkpoint, pki
 from environment import protocol as wire
 from environment.acl import run_policy
 from environment.emulation import Emulation
@@ -45,12 +45,19 @@ def _end_with_parent(parent_pid: int) -> None:
 
 
 def main_loop(
-    listen: list[str], run_id: str, config: dict, emu: Emulation, log_path: str, metadata: dict
+    listen: list[str],
+    run_id: str,
+    config: dict,
+    emu: Emulation,
+    log_path: str,
+    metadata: dict,
+    resume: dict | None = None,
 ) -> dict:
     """Open the hub, run the environment to the end, close everything; returns the summary.
 
     A secure run (``emu.pki_dir``) listens with mutual TLS, enforces the run's access
-    control policy, and signs its log's digest with the environment's key."""
+    control policy, and signs its log's digest with the environment's key. ``resume``: a
+    checkpoint (environment.checkpoint) to carry the run on from, in a new log segment."""
     tls = None if emu.pki_dir is None else pki.files(emu.pki_dir, "env")
     hub = bus.make_config(
         "router",
@@ -64,7 +71,9 @@ def main_loop(
     session = bus.open_session(hub)
     try:
         with Recorder(log_path, metadata=metadata) as recorder:
-            node = EnvironmentNode(session, run_id, config, emu, recorder, signer=tls)
+            node = EnvironmentNode(
+                session, run_id, config, emu, recorder, signer=tls, resume=resume
+            )
             try:
                 return node.run()
             finally:
@@ -99,8 +108,18 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.spec) as f:
             spec = json.load(f)
         emulation = Emulation.from_dict(spec["emulation"])
+        resume = spec.get("resume")
+        if resume is not None:
+            n_tasks = len(spec["config"]["world"]["loads"])
+            resume = checkpoint.validate(resume, n_tasks, int(spec["config"]["robots"]))
         summary = main_loop(
-            args.listen, args.run_id, spec["config"], emulation, args.log, spec.get("metadata", {})
+            args.listen,
+            args.run_id,
+            spec["config"],
+            emulation,
+            args.log,
+            spec.get("metadata", {}),
+            resume,
         )
     except PkiError as err:
         print(f"environment: {err}", file=sys.stderr)

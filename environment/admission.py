@@ -21,7 +21,7 @@ import time
 
 import zenoh
 
-from environment import bus
+from environment import bus, checkpoint
 from environment import protocol as wire
 from environment.membership import AGAIN, JOINED, version_mismatch
 
@@ -66,7 +66,11 @@ class Admission:
             self._fault("join", robot, **info)
             bus.unlinger_sockets()  # its link is open by now: never let its close() block
         if outcome in (JOINED, AGAIN):
-            welcome = wire.Welcome(robot, self.tick, msg.nonce, self._robot_config())
+            config = self._robot_config()
+            restore = checkpoint.restore_for(self, robot)
+            if restore is not None and not (msg.rejoin and msg.restart == "fresh"):
+                config["restore"] = restore  # after a resume: carry on from its last counted choice
+            welcome = wire.Welcome(robot, self.tick, msg.nonce, config)
             self._send(robot, "welcome", welcome)
             return
         self.door.reject(robot, "hello", outcome, reason, self.tick, time.monotonic())

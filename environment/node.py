@@ -19,7 +19,7 @@ import time
 import numpy as np
 import zenoh
 
-from environment import bus, feedback, records, streams, world
+from environment import bus, checkpoint, feedback, records, streams, world
 from environment import protocol as wire
 from environment.admission import Admission
 from environment.alarm import Alarm
@@ -36,7 +36,14 @@ from environment.world import WorldParams
 
 class EnvironmentNode(Admission):
     def __init__(
-        self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder, signer=None
+        self,
+        session,
+        run_id: str,
+        config: dict,
+        emu: Emulation,
+        recorder: Recorder,
+        signer=None,
+        resume: dict | None = None,
     ):
         self.session, self.run_id, self.config, self.emu = session, run_id, config, emu
         self.signer = signer  # a secure run: the environment's credentials sign the log
@@ -74,6 +81,14 @@ class EnvironmentNode(Admission):
         )
         self.pub_world = bus.declare_hub_publisher(session, wire.topic_key(run_id, "world"))
         self.obs_pubs: dict[int, zenoh.Publisher] = {}
+        self.acked: dict[
+            int, tuple[int, list]
+        ] = {}  # id -> (tick, state) of its last counted choice
+        self.checkpoint_at = time.monotonic()
+        self.waiting_for = list(range(self.expected))  # who must be in before the first tick
+        self.resumed = resume is not None  # until the first tick: robots get their state back
+        if resume is not None:
+            self.waiting_for = checkpoint.restore(self, resume)
 
     # --- helpers ------------------------------------------------------------------------------
 
@@ -168,10 +183,10 @@ class EnvironmentNode(Admission):
 
     def wait_for_robots(self) -> None:
         deadline = time.monotonic() + self.emu.join_timeout_s
-        self.tally = Tally(-1, True, self.n_tasks)
-        while len(self.membership) < self.expected:
+        self.tally = Tally(self.tick, True, self.n_tasks)  # nothing counts before the first tick
+        while missing := [r for r in self.waiting_for if r not in self.membership]:
             if time.monotonic() > deadline:
-                missing = id_ranges(self.membership.missing())
+                missing = id_ranges(missing)
                 raise JoinTimeout(
                     f"only {len(self.membership)} of {self.expected} robots joined within "
                     f"{self.emu.join_timeout_s:g} s; missing ids {missing}: start them "
@@ -189,6 +204,7 @@ class EnvironmentNode(Admission):
     def step(self) -> bool:
         """One tick of docs/model.md; returns True when the run is cleared."""
         self.tick += 1
+        self.resumed = False
         tick = self.tick
         self.tally = Tally(tick, self.emu.lockstep, self.n_tasks)
         self.events = []
@@ -251,6 +267,8 @@ class EnvironmentNode(Admission):
                 status
             ]
             self.counters.count(name, robot)
+            if status != DROPPED:
+                self.acked[robot] = (msg.tick, msg.state)
             self._log_decision(
                 robot,
                 msg.tick,
@@ -275,6 +293,9 @@ class EnvironmentNode(Admission):
         self.journal.record(records.WORLD, body)
         self.robots_on = body["robots_on"]
         self.pub_world.put(json.dumps(body))
+        if time.monotonic() - self.checkpoint_at >= checkpoint.EVERY_S:
+            self.checkpoint_at = time.monotonic()
+            self.journal.record(checkpoint.TOPIC, checkpoint.snapshot(self))
         self.status("running")
         return bool(world.is_cleared(self.world, self.loads, tick))
 

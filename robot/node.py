@@ -210,8 +210,10 @@ class RobotNode:
         if isinstance(msg, wire.Welcome):
             if self.params is None:
                 self._welcome(msg)
+                self._restore(msg)
             elif self.rejoining and msg.nonce == self.nonce:
                 self._rewelcome(msg)
+                self._restore(msg)
         elif isinstance(msg, wire.Refuse):
             if msg.nonce == self.nonce:
                 raise Refused(msg.reason)
@@ -238,8 +240,26 @@ class RobotNode:
             if self.params is None:  # a welcome it could not use: keep asking
                 self.rejoining = True
                 return
-        self.heard_tick = max(self.heard_tick, msg.tick)
+        # the environment's word on where the run is (a resumed one may be behind this robot)
+        self.heard_tick = msg.tick
+        self.last_tick = min(self.last_tick, msg.tick)
         print(f"robot {self.robot}: rejoined the run at tick {msg.tick + 1}", file=sys.stderr)
+
+    def _restore(self, msg: wire.Welcome) -> None:
+        """After a resumed environment: take back the state of its last acknowledged choice
+        and learn again from that choice's feedback (environment.checkpoint)."""
+        restore = msg.config.get("restore") if self.params is not None else None
+        if restore is None or msg.nonce != self.nonce:
+            return
+        try:
+            tick = wire.TICK.check("restore.tick", restore["tick"], self.limits)
+            state = wire.Numbers().check("restore.state", restore["state"], self.limits)
+        except (wire.ProtocolError, KeyError, TypeError) as err:
+            self._warn(f"ignored a restore it cannot use: {err!s:.200}")
+            return
+        self.state = np.asarray([state], dtype=np.float64)
+        self.last_feedback_tick = tick - 1
+        self.last_tick = self.heard_tick = msg.tick
 
     def _receive_obs(self, obs: wire.Obs) -> None:
         if self.faults.lose_obs(obs.tick):

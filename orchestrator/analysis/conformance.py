@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.analysis.logread import iter_messages
+from orchestrator.analysis.runlog import read_run, run_metadata, segments_of
 from orchestrator.config import RunConfig
 from orchestrator.sim import TickRecord, simulate
 
@@ -25,10 +26,19 @@ def simulated_trace(cfg: RunConfig) -> list[TickRecord]:
 
 
 def trace_differences(log_path: str | Path, cfg: RunConfig, limit: int = 20) -> list[str]:
-    """Human-readable differences between the log and ``swarm sim --runs 1`` (at most ``limit``)."""
+    """Human-readable differences between the log and ``swarm sim --runs 1`` (at most ``limit``).
+
+    A resumed run's log is read with its later segments, as one run (runlog.read_run)."""
     worlds: dict[int, dict] = {}
     choices: dict[tuple[int, int], int] = {}
-    for msg in iter_messages(log_path):
+    meta, _ = run_metadata(log_path)
+    segmented = len(segments_of(log_path, meta)) > 1
+    if segmented:
+        run = read_run(log_path)
+        worlds = {w["tick"]: w for w in run.world}
+        for robot, rows in run.choices.items():
+            choices.update({(robot, tick): task for tick, task, _, _ in rows})
+    for msg in () if segmented else iter_messages(log_path):
         if msg.topic == "/world":
             worlds[msg.data["tick"]] = msg.data
         elif msg.topic.startswith("/robot/") and msg.topic.endswith("/choice"):

@@ -13,6 +13,7 @@ import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+from environment import checkpoint
 from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages, read_metadata
 from orchestrator.analysis.verify import Seal, Verdict, judge
 from orchestrator.config import RunConfig
@@ -35,6 +36,7 @@ class RunLog:
     torn: str | None = None  # the TornLogWarning's text, if the log was torn
     seal: Seal = field(default_factory=Seal)  # the digest as read (orchestrator.analysis.verify)
     verdict: Verdict | None = None  # complete and unaltered? (read_run fills it in)
+    segments: list[str] = field(default_factory=list)  # a resumed run's logs, in order
 
     @property
     def source(self) -> str:
@@ -72,13 +74,72 @@ def _decoded(text: str):
 
 
 def read_run(path: str | os.PathLike) -> RunLog:
-    """Read a run log; LogError for a path that is no run log.
+    """Read a run log, and the later segments of a resumed run with it, as one run;
+    LogError for a path that is no run log.
 
     A torn log is read up to its last complete message: ``torn`` holds the
-    TornLogWarning's text, and the warning is raised as well.
+    TornLogWarning's text, and the warning is raised as well (only for the last
+    segment: the earlier ones of a resumed run are torn by the death it survived).
     """
     records = read_metadata(path)
     meta, cfg = run_metadata(path, records)
+    chain = segments_of(path, meta)
+    if len(chain) > 1:
+        return _read_segments(chain, cfg)
+    return _read_one(path, records, meta, cfg)
+
+
+def segments_of(path: str | os.PathLike, meta: dict) -> list[str]:
+    """The segments of the run ``path`` belongs to (just ``path`` for a run never resumed)."""
+    run_id = meta.get("run_id")
+    if meta.get("source") != "emulator" or not isinstance(run_id, str):
+        return [os.fspath(path)]
+    chain = [os.fspath(p) for p in checkpoint.segment_paths(os.path.dirname(os.fspath(path)) or ".", run_id)]  # fmt: skip
+    if len(chain) < 2 or not any(os.path.samefile(path, p) for p in chain):
+        return [os.fspath(path)]
+    return chain
+
+
+def _read_segments(chain: list[str], cfg: RunConfig) -> RunLog:
+    """Segments as one run: each later one starts after the checkpoint it resumed from, and
+    what the earlier one logged after that tick never happened."""
+    runs = []
+    for i, path in enumerate(chain):
+        records = read_metadata(path)
+        meta, _ = run_metadata(path, records)
+        with warnings.catch_warnings():
+            if i < len(chain) - 1:
+                warnings.simplefilter("ignore", TornLogWarning)
+            runs.append(_read_one(path, records, meta, cfg, need_world=False))
+    merged = runs[0]
+    for seg in runs[1:]:
+        last = seg.metadata.get("resumed_tick")
+        if not isinstance(last, int):
+            raise LogError(f"{seg.path} is a later segment but says no resumed_tick")
+        merged.world = [w for w in merged.world if w["tick"] <= last] + seg.world
+        merged.faults = [f for f in merged.faults if _tick(f) <= last] + seg.faults
+        for robot, rows in seg.choices.items():
+            kept = [c for c in merged.choices.get(robot, []) if c[0] <= last and c[3] <= last]
+            merged.choices[robot] = kept + rows
+        for robot, rows in list(merged.choices.items()):
+            if robot not in seg.choices:
+                merged.choices[robot] = [c for c in rows if c[0] <= last and c[3] <= last]
+        merged.states.update(seg.states)
+        merged.summary, merged.torn, merged.seal, merged.verdict = (
+            seg.summary, seg.torn, seg.seal, seg.verdict,
+        )  # fmt: skip
+    merged.segments = list(chain)
+    if not merged.world:
+        raise LogError(f"{chain[0]} and its segments have no /world messages; rerun it")
+    return merged
+
+
+def _tick(fault: dict) -> int:
+    tick = fault.get("tick")
+    return tick if isinstance(tick, int) else -1
+
+
+def _read_one(path, records: dict, meta: dict, cfg: RunConfig, need_world: bool = True) -> RunLog:
     run = RunLog(os.fspath(path), meta, cfg)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", TornLogWarning)
@@ -88,7 +149,7 @@ def read_run(path: str | os.PathLike) -> RunLog:
             run.torn = str(w.message)
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     run.verdict = judge(path, run.seal, records, torn=run.torn is not None)
-    if not run.world:
+    if need_world and not run.world:
         raise LogError(
             f"{run.path} has no /world messages: its run stopped before its first tick, "
             "or it is not a swarm run log; rerun it"

@@ -42,12 +42,16 @@ def expand(paths: list[Path]) -> list[Path]:
 
 def analyse_paths(paths: list[Path], *, with_series: bool = True) -> list[dict]:
     """The measures of every run; exit 2 with one line naming the first bad file."""
-    runs = []
+    runs, read = [], set()
     for path in expand(paths):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", TornLogWarning)  # said below, on one line
                 run = analysis.read_run(path)
+            if run.segments:  # a resumed run: its segments are one run, counted once
+                if tuple(run.segments) in read:
+                    continue
+                read.add(tuple(run.segments))
             runs.append(analysis.run_measures(run, with_series=with_series))
         except LogError as err:
             raise _fail(str(err)) from None

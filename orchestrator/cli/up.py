@@ -155,12 +155,24 @@ def up(
     ] = 60.0,
     lease_ms: LeaseOpt = None,
     pki_dir: PkiOpt = None,
+    resume: Annotated[
+        Path | None,
+        typer.Option(
+            help="Carry on the run of this log from its last checkpoint (its environment died); "
+            "every other option comes from the log.",
+            rich_help_panel=EMU,
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No live progress display.")] = False,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
     ] = False,
 ) -> None:
     """Run the process emulator: an environment hub and one OS process per robot, over Zenoh."""
+    if resume is not None:
+        from orchestrator.cli.resume import resume_run
+
+        return resume_run(resume, quiet=quiet, json_out=json_out)
     if algorithm is o.Algorithm.oracle:
         raise typer.BadParameter(
             "oracle is a central allocator with no robots of its own; use it in 'swarm sim'",
@@ -217,7 +229,8 @@ def up(
     if summary.get("interrupted"):
         raise typer.Exit(130)
     if summary.get("error"):  # the environment's own code: 3 no bus, 4 robots did not join
-        raise typer.Exit(summary.get("environment_exit_code") or 1)
+        code = summary.get("environment_exit_code")
+        raise typer.Exit(code if code in (2, 3, 4) else 1)
 
 
 def check_run_id_option(run_id: str) -> str:

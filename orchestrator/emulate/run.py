@@ -32,8 +32,13 @@ def run_emulation(
     spawn: int,
     log_path: Path,
     live: bool,
+    resume: dict | None = None,
+    segment: dict | None = None,
 ) -> dict:
-    """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary."""
+    """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary.
+
+    ``resume``: a checkpoint to carry an earlier run on from (environment.checkpoint), and
+    ``segment`` the metadata saying which segment of that run this log is."""
     started_ns = time.time_ns()
     if port == 0:
         port = bus.free_tcp_port() if host in ("127.0.0.1", "localhost") else 7447
@@ -52,8 +57,10 @@ def run_emulation(
         "mode": "lockstep" if emu.lockstep else "async",
         "source": "emulator",
         "started_ns": started_ns,
+        "spawn": spawn,
+        **(segment or {}),
     }
-    spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata}
+    spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata, "resume": resume}
     with tempfile.NamedTemporaryFile("w", suffix=".json", prefix="swarm-spec-", delete=False) as f:
         json.dump(spec, f)
     env = EnvironmentProcess(listen, run_id, f.name, str(log_path))

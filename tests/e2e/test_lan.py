@@ -22,8 +22,8 @@ import pytest
 from environment import protocol as wire
 from orchestrator.analysis.conformance import trace_differences
 from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
-from orchestrator.analysis.runlog import run_metadata
-from tests.e2e.conftest import live_worlds
+from orchestrator.analysis.runlog import read_run, run_metadata
+from tests.e2e.conftest import _descendants, live_worlds
 from tests.lanhosts import LabHosts, unavailable
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
@@ -300,3 +300,64 @@ def test_doctor_names_the_usual_failures(swarm, tmp_path, lab):
         lab.lossless("c")
     assert walled.returncode == 1 and "a firewall drops the traffic" in walled.stdout
     assert not swarm.leftovers()
+
+
+def test_a_killed_environment_is_resumed_and_the_run_counts_every_tick_once(swarm, tmp_path, lab):
+    """SIGKILL on the environment mid-run; `swarm up --resume` carries on from its last
+    checkpoint; robots on b and c wait and rejoin. Read as one run, the segments hold every
+    tick once, conserve the loads, and still equal the simulator (lockstep)."""
+    logs = tmp_path / "logs"
+    port, run = 7458, "phoenix"
+    lease = ("--lease-ms", "1000")
+    model = ("--robots", "9", "--spawn", "3", "--lockstep", "--loads", "2500,2500,2500,2500")
+    up = _up(swarm, lab, port, run, logs, *model, "--seed", "4", *lease)
+    b = _robots(swarm, lab, "b", port, run, "3-5", *lease, "--give-up-s", "90")
+    c = _robots(swarm, lab, "c", port, run, "6-8", *lease, "--give-up-s", "90")
+    path = logs / f"{run}.mcap"
+    deadline = time.monotonic() + 90
+    while len(live_worlds(path)) < 150 or not _checkpoints(path):
+        assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
+        time.sleep(0.1)
+    env = [p for p in _descendants(up.pid) if b"-m\x00environment" in _cmdline(p)]
+    assert len(env) == 1
+    os.kill(env[0], signal.SIGKILL)
+    first = swarm.wait(up, timeout=60)
+    assert first.returncode == 1, first.stderr[-2000:]
+    killed_at = len(live_worlds(path))
+    resumed = swarm.start("up", "--resume", str(path), "--quiet", "--json", netns=lab.ns["a"])
+    done = swarm.wait(resumed, timeout=240)
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    for remote in (b, c):
+        assert swarm.wait(remote, timeout=30).returncode == 0  # they waited, and carried on
+    segment = logs / f"{run}.r1.mcap"
+    meta = read_metadata(segment)["run"]
+    resumed_tick = json.loads(meta["resumed_tick"])
+    assert resumed_tick < killed_at and json.loads(meta["segment"]) == 1
+    merged = read_run(path)
+    assert merged.segments == [str(path), str(segment)]
+    ticks = [w["tick"] for w in merged.world]
+    assert ticks == list(range(len(ticks))) and summary["cleared"]  # every tick once
+    loads = [2500] * 4
+    for w in merged.world:  # loads conserved across the resume
+        loads = [x + a - d for x, a, d in zip(loads, w["arrivals"], w["work"], strict=True)]
+        assert loads == w["loads"]
+    _, cfg = run_metadata(path)
+    assert trace_differences(path, cfg) == []
+    rejoins = [f for f in _faults(segment, "join") if f.data["detail"].get("rejoin")]
+    assert sorted(f.data["robot"] for f in rejoins) == list(range(3, 9))
+    assert not swarm.leftovers()
+
+
+def _checkpoints(path) -> list:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TornLogWarning)
+        return list(iter_messages(path, topics="/checkpoint")) if path.exists() else []
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read()
+    except OSError:
+        return b""

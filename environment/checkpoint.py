@@ -1,0 +1,134 @@
+"""Checkpoints of an emulated run, so that a dead environment host does not lose the run.
+
+At the close of a tick, at least every ``EVERY_S``, the environment writes a
+``/checkpoint`` record into its log and flushes it to the file: everything
+needed to go on from the next tick. The arrivals need no state (they are a
+pure function of the seed and the tick, ``environment.streams``).
+
+| field | what |
+|---|---|
+| ``tick`` | the last closed tick; the resumed run's first tick is ``tick + 1`` |
+| ``loads`` | the true loads after that tick's work |
+| ``counters``, ``per_robot`` | the message counters so far |
+| ``feedback`` | each member's feedback for that tick, which its next observation carries |
+| ``sent`` | the observation row each member was sent for that tick (an LA late choice) |
+| ``states`` | each robot's last acknowledged state: the tick and the state of its last counted choice |
+| ``members`` | the robots in the run at that tick |
+| ``joined``, ``timeline``, ``killed`` | the membership so far (environment.membership) |
+
+``swarm up --resume LOG`` starts a new environment on the same endpoint that
+restores this, writes a new log *segment* of the same run
+(``<run>.r1.mcap``, ``.r2``, ...; metadata ``segment``, ``resumed_tick``),
+waits for the checkpoint's members to come back (they say hello again) and
+gives each, in its welcome, the state it had acknowledged: it carries on
+exactly from there, so a lockstep run resumed is still the simulator's. Ticks
+after the checkpoint in the dead segment were never acknowledged as a whole
+and are read as not having happened (``orchestrator.analysis.runlog``).
+
+Pure: no Zenoh, no clock (the caller says when).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+TOPIC = "/checkpoint"
+EVERY_S = 0.5  # flushed with the record: at least every second is the contract
+
+
+def snapshot(node) -> dict:
+    """The checkpoint of ``node`` (an EnvironmentNode) after the close of its tick."""
+    m = node.membership
+    sent = {}
+    for robot in m.members:
+        got = node.sent.get(node.tick, robot)
+        if got is not None:
+            sent[str(robot)] = got[0]
+    return {
+        "tick": node.tick,
+        "loads": node.loads.tolist(),
+        "counters": node.counters.totals(),
+        "per_robot": {str(r): dict(c) for r, c in node.counters.per_robot.items()},
+        "feedback": {str(r): list(fb) for r, fb in node.feedback.items()},
+        "sent": sent,
+        "states": {str(r): {"tick": t, "state": s} for r, (t, s) in node.acked.items()},
+        "members": sorted(m.members),
+        "joined": {
+            str(r): {k: v for k, v in i.items() if k != "nonce"} for r, i in m.joined.items()
+        },
+        "timeline": {str(r): events for r, events in m.timeline.items()},
+        "killed": sorted(m.killed),
+    }
+
+
+def restore(node, ckpt: dict) -> list[int]:
+    """Put ``node`` where the checkpoint left its run; returns the members to wait for."""
+    node.tick = int(ckpt["tick"])
+    node.loads = np.asarray(ckpt["loads"], dtype=np.int64)
+    for name, value in ckpt["counters"].items():
+        if hasattr(node.counters, name) and name != "per_robot":
+            setattr(node.counters, name, int(value))
+    for robot, counts in ckpt["per_robot"].items():
+        node.counters.per_robot[int(robot)].update({k: int(v) for k, v in counts.items()})
+    node.feedback = {int(r): tuple(int(x) for x in fb) for r, fb in ckpt["feedback"].items()}
+    node.sent.open(node.tick)
+    for robot, row in ckpt["sent"].items():
+        fb = node.feedback.get(int(robot), (-1, -1, 0))
+        node.sent.put(node.tick, int(robot), [float(x) for x in row], fb)
+    node.acked = {int(r): (int(v["tick"]), list(v["state"])) for r, v in ckpt["states"].items()}
+    m = node.membership
+    m.killed = {int(r) for r in ckpt["killed"]}
+    m.timeline = {int(r): list(events) for r, events in ckpt["timeline"].items()}
+    # who joined stays known (the 'robots' metadata); their nonces were never logged, so a
+    # robot comes back with a hello like any other
+    m.joined = {int(r): {**info, "nonce": -1} for r, info in ckpt["joined"].items()}
+    return [int(r) for r in ckpt["members"]]
+
+
+def restore_for(node, robot: int) -> dict | None:
+    """What a robot admitted after a resume is given back in its welcome: the tick and
+    state of its last acknowledged choice (None if it has none)."""
+    acked = node.acked.get(robot) if node.resumed else None
+    if acked is None:
+        return None
+    return {"tick": acked[0], "state": acked[1]}
+
+
+def validate(ckpt: object, n_tasks: int, n_robots: int) -> dict:
+    """``ckpt`` if it is a checkpoint this run can resume from; ValueError saying why not."""
+    if not isinstance(ckpt, dict):
+        raise ValueError("the checkpoint is not an object")
+    need = ("tick", "loads", "counters", "per_robot", "feedback", "sent", "states", "members")
+    missing = [k for k in need + ("joined", "timeline", "killed") if k not in ckpt]
+    if missing:
+        raise ValueError(f"the checkpoint lacks {', '.join(missing)}")
+    if not isinstance(ckpt["tick"], int) or ckpt["tick"] < 0:
+        raise ValueError(f"the checkpoint's tick is not a tick: {ckpt['tick']!r:.40}")
+    loads = ckpt["loads"]
+    if not (isinstance(loads, list) and len(loads) == n_tasks and all(isinstance(x, int) and x >= 0 for x in loads)):  # fmt: skip
+        raise ValueError("the checkpoint's loads do not fit this run")
+    if not all(isinstance(r, int) and 0 <= r < n_robots for r in ckpt["members"]):
+        raise ValueError("the checkpoint's members are not ids of this run")
+    return ckpt
+
+
+def segment_paths(log_dir, run_id: str) -> list:
+    """The log segments of run ``run_id`` in ``log_dir``, in order: ``<run>.mcap``, then
+    ``<run>.r1.mcap``, ``<run>.r2.mcap``, ... as far as they go without a gap."""
+    from pathlib import Path
+
+    base = Path(log_dir) / f"{run_id}.mcap"
+    out = [base] if base.exists() else []
+    n = 1
+    while (nxt := Path(log_dir) / f"{run_id}.r{n}.mcap").exists():
+        out.append(nxt)
+        n += 1
+    return out
+
+
+def next_segment(log_dir, run_id: str):
+    """Where the next segment of run ``run_id`` goes (and its number)."""
+    from pathlib import Path
+
+    n = len(segment_paths(log_dir, run_id))
+    return Path(log_dir) / f"{run_id}.r{n}.mcap", n
