@@ -153,6 +153,7 @@ def _read_one(path, records: dict, meta: dict, cfg: RunConfig, need_world: bool 
         raise LogError(
             f"{run.path} has no /world messages: its run stopped before its first tick, "
             "or it is not a swarm run log; rerun it"
+            + (" (it is torn: `swarm log recover` rewrites what it holds)" if run.torn else "")
         )
     return run
 

@@ -115,6 +115,15 @@ def robot(hub):
     welcome = wire.Welcome(1, 7, robot.nonce, RunConfig().to_dict() | {"faults": {}})
     robot._welcome(welcome)
     assert robot.params is not None
+    robot.decided, act = [], robot._act  # count decisions: a rejoin may move last_tick back
+
+    def counted_act(obs, delay_ms):
+        before = robot.last_tick
+        act(obs, delay_ms)
+        if robot.last_tick != before:
+            robot.decided.append(obs.tick)
+
+    robot._act = counted_act
     try:
         yield robot
     finally:
@@ -158,4 +167,4 @@ def test_the_strategies_reach_past_the_doors(hub, robot):
     and choices counted, and the robot took observations."""
     node, _ = hub
     assert node.counters.joins >= 1
-    assert robot.last_tick >= 8  # it decided on an observation (tick 8 is the next after 7)
+    assert 8 in robot.decided  # it decided on an observation (tick 8 is the next after 7)
