@@ -296,6 +296,7 @@ class EnvironmentNode(Admission):
         if time.monotonic() - self.checkpoint_at >= checkpoint.EVERY_S:
             self.checkpoint_at = time.monotonic()
             self.journal.record(checkpoint.TOPIC, checkpoint.snapshot(self))
+            bus.unlinger_sockets()  # watchers' links too (docs/lan.md)
         self.status("running")
         return bool(world.is_cleared(self.world, self.loads, tick))
 

@@ -87,7 +87,7 @@ def robot(
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         codes = fleet.stop()
-        _say_new(fleet, said)
+        _say_new(fleet, said, final=True)
     if interrupted:
         raise typer.Exit(130)
     bad = {r: c for r, c in codes.items() if c != 0}
@@ -97,18 +97,38 @@ def robot(
         raise typer.Exit(common.most_common(1)[0][0] if common else 1)
 
 
-def _say_new(fleet, said: dict[str, set[int]]) -> None:
-    """Print each robots' failure once, as one line for all the ids that said it."""
+SETTLE_S = 1.0  # robots failing alike within this long are said on one line
+
+
+def _say_new(
+    fleet, said: dict[str, set[int]], final: bool = False, grown: dict | None = None
+) -> None:
+    """Print each failure once, as one line for all the ids that said it: a text is said
+    once no robot has added to it for SETTLE_S (or at the end)."""
+    import time
+
     from environment.membership import id_ranges
 
+    grown = _GROWN if grown is None else grown
+    now = time.monotonic()
     for text, ids in fleet.last_words().items():
         new = set(ids) - said.setdefault(text, set())
-        if new:
-            said[text] |= new
-            which = id_ranges(sorted(new))
-            if len(new) == 1:
-                text = text.replace("<id>", which)
-            print(f"robot{'s' if len(new) > 1 else ''} {which}: {text}", file=sys.stderr)
+        if not new:
+            continue
+        count, since = grown.get(text, (0, now))
+        if len(new) != count:
+            grown[text] = (len(new), now)
+            since = now
+        if not final and now - since < SETTLE_S:
+            continue
+        said[text] |= new
+        grown.pop(text, None)
+        which = id_ranges(sorted(new))
+        line = text.replace("<id>", which) if len(new) == 1 else text
+        print(f"robot{'s' if len(new) > 1 else ''} {which}: {line}", file=sys.stderr)
+
+
+_GROWN: dict[str, tuple[int, float]] = {}
 
 
 def _check_robot_pki(pki_dir: Path, robot_ids: list[int], connect: str) -> None:

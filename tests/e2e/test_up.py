@@ -318,3 +318,16 @@ def test_a_killed_orchestrator_takes_its_run_down_cleanly(swarm, tmp_path):
         warnings.simplefilter("error", TornLogWarning)  # closed properly, not torn
         summary = [m.data for m in iter_messages(path, topics="/summary")]
     assert summary and summary[0]["interrupted"] is True
+
+
+def test_robots_with_no_router_to_reach_say_so_once_without_rust_paths(swarm):
+    from environment import bus
+
+    port = bus.free_tcp_port()  # nothing listens there
+    args = ("--connect", f"tcp/127.0.0.1:{port}", "--run-id", "nobody", "--ids", "0-3")
+    done = swarm.run("robot", *args, "--join-timeout-s", "2", timeout=60)
+    assert done.returncode == 3, done.stderr
+    assert done.stderr.count("could not reach a Zenoh router") == 1, done.stderr
+    assert "robots 0-3: could not reach a Zenoh router at tcp/127.0.0.1" in done.stderr
+    assert ".rs:" not in done.stderr and "swarm doctor" in done.stderr
+    assert not swarm.leftovers()
