@@ -85,6 +85,16 @@ class Admission:
             outcome, reason = self.membership.admit(robot, nonce, info)
         return outcome, reason
 
+    def _not_back(self, missing: list[int]) -> None:
+        """After a resume: the checkpoint's members that did not come back in time leave."""
+        for robot in missing:
+            reason = "did not come back after the resume"
+            self.membership.timeline.setdefault(robot, []).append(
+                {"event": "leave", "tick": self.tick, "reason": reason}
+            )
+            self.counters.count("leaves", robot)
+            self._fault("leave", robot, reason=reason)
+
     def _other_version(self, robot: int, peek: dict) -> None:
         """A hello of another wire version: refuse it, naming both versions."""
         ours = (wire.VERSION, peek["v"])

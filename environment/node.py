@@ -185,6 +185,9 @@ class EnvironmentNode(Admission):
         deadline = time.monotonic() + self.emu.join_timeout_s
         self.tally = Tally(self.tick, True, self.n_tasks)  # nothing counts before the first tick
         while missing := [r for r in self.waiting_for if r not in self.membership]:
+            if time.monotonic() > deadline and self.resumed and len(self.membership):
+                self._not_back(missing)  # a resumed run goes on with the robots that came back
+                break
             if time.monotonic() > deadline:
                 missing = id_ranges(missing)
                 raise JoinTimeout(

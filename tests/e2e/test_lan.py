@@ -361,3 +361,35 @@ def _cmdline(pid: int) -> bytes:
             return f.read()
     except OSError:
         return b""
+
+
+def test_a_resumed_run_goes_on_without_the_robots_that_do_not_come_back(swarm, tmp_path, lab):
+    logs = tmp_path / "logs"
+    port, run = 7459, "partial"
+    model = ("--robots", "4", "--spawn", "0", "--lockstep", "--loads", "3000,3000,3000,3000")
+    up = _up(swarm, lab, port, run, logs, *model, "--join-timeout-s", "6", "--lease-ms", "1000")
+    stay = _robots(swarm, lab, "b", port, run, "0-2", "--give-up-s", "90")
+    quitter = _robots(swarm, lab, "c", port, run, "3", "--give-up-s", "1")
+    path = logs / f"{run}.mcap"
+    deadline = time.monotonic() + 90
+    while len(live_worlds(path)) < 100 or not _checkpoints(path):
+        assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
+        time.sleep(0.1)
+    env = [p for p in _descendants(up.pid) if b"-m\x00environment" in _cmdline(p)]
+    os.kill(env[0], signal.SIGKILL)
+    swarm.wait(up, timeout=60)
+    gave_up = swarm.wait(quitter, timeout=60)
+    assert gave_up.returncode == 5 and "(--give-up-s)" in gave_up.stderr
+    resumed = swarm.start("up", "--resume", str(path), "--quiet", "--json", netns=lab.ns["a"])
+    done = swarm.wait(resumed, timeout=240)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads(done.stdout.strip().splitlines()[-1])["cleared"]
+    assert swarm.wait(stay, timeout=30).returncode == 0
+    leaves = [f.data for f in _faults(logs / f"{run}.r1.mcap", "leave")]
+    assert [(f["robot"], f["detail"]["reason"]) for f in leaves] == [
+        (3, "did not come back after the resume")
+    ]
+    merged = read_run(path)
+    assert [w["tick"] for w in merged.world] == list(range(len(merged.world)))
+    assert merged.world[-1]["alive"] == 3
+    assert not swarm.leftovers()
