@@ -346,6 +346,12 @@ def test_a_killed_environment_is_resumed_and_the_run_counts_every_tick_once(swar
     assert trace_differences(path, cfg) == []
     rejoins = [f for f in _faults(segment, "join") if f.data["detail"].get("rejoin")]
     assert sorted(f.data["robot"] for f in rejoins) == list(range(3, 9))
+    analyzed = swarm.run("analyze", str(logs), "--json", timeout=120)
+    assert analyzed.returncode == 0, analyzed.stderr
+    result = json.loads(analyzed.stdout)
+    assert result["n"] == 1 and result["runs"][0]["ticks"] == len(ticks)  # one run, not two
+    torn = swarm.run("log", "verify", str(path), timeout=60)
+    assert torn.returncode == 1 and "swarm log recover" in torn.stdout, torn.stdout
     assert not swarm.leftovers()
 
 
