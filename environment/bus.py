@@ -256,7 +256,10 @@ def unlinger_sockets() -> int:
             with socket.socket(fileno=os.dup(fd)) as sock:
                 if sock.type != socket.SOCK_STREAM or sock.family not in _INET:
                     continue
-                if sock.getsockopt(socket.SOL_SOCKET, socket.SO_LINGER, 8) != off:
+                onoff, _ = struct.unpack(
+                    "ii", sock.getsockopt(socket.SOL_SOCKET, socket.SO_LINGER, 8)
+                )
+                if onoff:  # (Linux keeps the seconds after it is turned off: (0, 10))
                     sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, off)
                     done += 1
         except OSError:

@@ -353,3 +353,56 @@ def test_endpoint_and_free_port():
     assert bus.check_endpoint("tcp/10.0.0.2:7447", "connect") == "tcp/10.0.0.2:7447"
     with pytest.raises(ValueError, match="bad connect endpoint 'tcp/x'"):
         bus.check_endpoint("tcp/x", "connect")
+
+
+def _lingering(pid_fds) -> list[bytes]:
+    import socket as socketmod
+    import stat
+    import struct
+
+    found = []
+    for fd in pid_fds:
+        try:
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+                continue
+            with socketmod.socket(fileno=os.dup(fd)) as s:
+                if s.type == socketmod.SOCK_STREAM:
+                    found.append(s.getsockopt(socketmod.SOL_SOCKET, socketmod.SO_LINGER, 8))
+        except OSError:
+            continue
+    return [f for f in found if struct.unpack("ii", f)[0]]
+
+
+def test_unlinger_turns_zenohs_10_s_linger_off_on_every_link(hub, spawn):
+    """Zenoh sets SO_LINGER 10 s on each TCP link (a dead link's close() then blocks a
+    runtime worker, docs/lan.md); unlinger_sockets turns it off, and the link still works."""
+    session, address = hub
+    prefix = _prefix()
+    alive = bus.declare_liveliness_subscriber(session, f"{prefix}/child/alive")
+    child = spawn(address, prefix)
+    _wait_for_join(alive, child)
+    fds = lambda: [int(fd) for fd in os.listdir("/proc/self/fd")]  # noqa: E731
+    assert _lingering(fds()), "Zenoh no longer sets a linger: revisit docs/lan.md"
+    assert bus.unlinger_sockets() >= 1
+    assert _lingering(fds()) == [] and bus.unlinger_sockets() == 0
+    inbox = bus.declare_fifo_subscriber(session, f"{prefix}/from_child")
+    out = bus.declare_reliable_publisher(session, f"{prefix}/to_child")
+    _wait_until_routed(out)
+    out.put(b"still there")
+    assert [s.payload.to_bytes() for s in bus.drain(inbox, WAIT_S)] == [b"still there"]
+
+
+def test_rx_runtime_is_sized_unless_the_user_chose(monkeypatch):
+    monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    assert bus.size_rx_runtime(30) == "(rx: (worker_threads: 32))"
+    monkeypatch.delenv("ZENOH_RUNTIME")
+    assert bus.size_rx_runtime(0) == f"(rx: (worker_threads: {bus.RX_THREADS_MIN}))"
+    monkeypatch.delenv("ZENOH_RUNTIME")
+    assert bus.size_rx_runtime(10**6) == f"(rx: (worker_threads: {bus.RX_THREADS_MAX}))"
+    monkeypatch.setenv("ZENOH_RUNTIME", "(rx: (worker_threads: 3))")
+    assert bus.size_rx_runtime(30) is None and os.environ["ZENOH_RUNTIME"].endswith("3))")
+
+
+def test_zenoh_errors_lose_their_rust_paths():
+    text = "Unable to connect to any of [Single(tcp/127.0.0.1:1)]!  at /root/.cargo/git/x/zenoh/src/a.rs:447."
+    assert bus.zenoh_reason(Exception(text)) == "Unable to connect to any of [tcp/127.0.0.1:1]!"
