@@ -139,8 +139,9 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
         for key, payload in attacks:
             s.put(key, payload, congestion_control=BLOCK)
         flood = 30_000
-        for i in range(flood):
-            s.put(wire.robot_key(RUN, 1, "choice"), b"\xc1" + i.to_bytes(4, "big"))
+        for i in range(flood):  # BLOCK: what is counted is the door's, not the sender's drops
+            key = wire.robot_key(RUN, 1, "choice")
+            s.put(key, b"\xc1" + i.to_bytes(4, "big"), congestion_control=BLOCK)
         done = swarm.wait(up, timeout=180)
     finally:
         for sub in subs:
