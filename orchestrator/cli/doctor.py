@@ -13,8 +13,9 @@ import typer
 
 def doctor(
     connect: Annotated[
-        str, typer.Option(help="The endpoint robots would connect to, e.g. tcp/192.168.1.10:7447.")
-    ],
+        str | None,
+        typer.Option(help="The endpoint robots would connect to, e.g. tcp/192.168.1.10:7447."),
+    ] = None,
     run_id: Annotated[
         str | None, typer.Option(help="The run you expect there (checks that it is).")
     ] = None,
@@ -29,8 +30,11 @@ def doctor(
     from orchestrator.cli.up import _parse_listen, check_run_id_option
     from orchestrator.emulate.probe import probe
 
+    if connect is None and listen is None:
+        raise typer.BadParameter("give --connect ENDPOINT (or --listen HOST:PORT, or both)")
     try:
-        check_endpoint(connect, "connect")
+        if connect is not None:
+            check_endpoint(connect, "connect")
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--connect'") from None
     if run_id is not None:
@@ -43,4 +47,4 @@ def doctor(
         typer.echo(mark + finding.text)
     if not report.ok:
         raise typer.Exit(1)
-    typer.echo(f"all checks passed for {connect}")
+    typer.echo(f"all checks passed for {connect or listen}")

@@ -82,10 +82,12 @@ def check_tcp(report: Report, host: str, port: int) -> bool:
     return report.add(True, f"{host}:{port} accepts TCP connections (connect took {rtt_ms:.1f} ms)")
 
 
-def probe(connect: str, run_id: str | None = None, listen: str | None = None) -> Report:
+def probe(connect: str | None, run_id: str | None = None, listen: str | None = None) -> Report:
     report = Report()
     if listen is not None:
         check_listen(report, listen)
+    if connect is None:
+        return report
     proto, _, host_port = connect.partition("/")
     host, _, port = host_port.rpartition(":")
     if proto in ("tcp", "tls") and not check_tcp(report, host.strip("[]"), int(port)):

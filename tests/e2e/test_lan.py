@@ -299,6 +299,10 @@ def test_doctor_names_the_usual_failures(swarm, tmp_path, lab):
     finally:
         lab.lossless("c")
     assert walled.returncode == 1 and "a firewall drops the traffic" in walled.stdout
+    free = swarm.wait(swarm.start("doctor", "--listen", f"{lab.addr['b']}:7457", netns=lab.ns["b"]), 30)  # fmt: skip
+    assert free.returncode == 0 and "is free to listen on" in free.stdout, free.stdout
+    foreign = swarm.wait(swarm.start("doctor", "--listen", f"{lab.addr['a']}:7457", netns=lab.ns["b"]), 30)  # fmt: skip
+    assert foreign.returncode == 1 and "is not an address of this machine" in foreign.stdout
     assert not swarm.leftovers()
 
 
