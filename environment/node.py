@@ -33,6 +33,8 @@ from environment.streams import Purpose
 from environment.tally import DROPPED, IN_TIME, LATE, Counters, Tally
 from environment.world import WorldParams
 
+NOT_STARTED = "the run did not start (not every robot joined in time, or it was interrupted)"
+
 
 class EnvironmentNode(Admission):
     def __init__(
@@ -343,7 +345,7 @@ class EnvironmentNode(Admission):
             self._flush_log(final=True)
             self.journal.recorder.add_metadata("robots", self.membership.record())
             self.journal.seal(summary, self.signer)
-            self.stop_robots()
+            self.stop_robots(started=first_tick_ns is not None)
             self.status("done", force=True, summary=summary)
         return summary
 
@@ -363,9 +365,11 @@ class EnvironmentNode(Admission):
             "per_robot": {str(k): dict(v) for k, v in sorted(self.counters.per_robot.items())},
         }
 
-    def stop_robots(self) -> None:
+    def stop_robots(self, started: bool = True) -> None:
+        """``stop`` (a normal end) the robots, or ``abort`` them if the run never started."""
+        command, reason = ("stop", "run finished") if started else ("abort", NOT_STARTED)
         for robot in sorted(set(self.membership.members) | set(self.obs_pubs)):
-            self._send(robot, "control", wire.Control(robot, "stop", "run finished"))
+            self._send(robot, "control", wire.Control(robot, command, reason))
 
     def close(self) -> None:
         bus.close_all(

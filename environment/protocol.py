@@ -26,7 +26,7 @@ from environment.schema import AnyMap, Bool, Field, Float, Int, Map, Numbers, Te
 from environment.schema import Limits as Limits
 from environment.schema import ProtocolError as ProtocolError
 
-VERSION = 3  # 3: hello's address, rejoin and restart; control's rejoin
+VERSION = 3  # 3: hello's address, rejoin and restart; control's rejoin and abort
 PREFIX = "swarm"
 MAX_PAYLOAD = 64 * 1024  # bytes: larger payloads are refused (and counted) before decoding
 HUB_DROP_BYTES = 1 << 20  # and the hub's Zenoh low_pass_filter drops these unseen
@@ -95,7 +95,7 @@ class Message:
 
 
 RESTARTS = ("keep", "fresh")
-COMMANDS = ("stop", "rejoin")
+COMMANDS = ("stop", "rejoin", "abort")
 
 # --- robot to environment -------------------------------------------------------------------
 
@@ -249,8 +249,8 @@ class Kill(Message):
 
 @dataclass(frozen=True)
 class Control(Message):
-    """To one robot: ``stop`` ends its run; ``rejoin``: the environment lost it (a cut link)
-    and asks it to say hello again."""
+    """To one robot: ``stop`` ends its run (normally), ``abort`` too (the run never started);
+    ``rejoin``: the environment lost it (a cut link) and asks it to say hello again."""
 
     kind: ClassVar[str] = "control"
     SCHEMA: ClassVar = {"robot": ROBOT, "command": Text(COMMANDS), "reason": Text()}

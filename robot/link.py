@@ -10,7 +10,8 @@ ours cannot (a wrong ``--run-id``). Zenoh and the standard library only.
 Exit codes of a robot process (``robot.node.run_robot``): 0 the run ended
 normally (the environment said stop), 3 no Zenoh router reachable, 4 refused by
 the environment, 5 no environment (a wrong run id, none within the join timeout,
-or gone longer than ``--give-up-s``), 130 interrupted.
+gone longer than ``--give-up-s``, or a run that never started: ``abort``), 130
+interrupted.
 """
 
 from __future__ import annotations

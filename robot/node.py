@@ -225,8 +225,10 @@ class RobotNode:
                 self._receive_obs(msg)
         elif isinstance(msg, wire.Kill):
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
-        elif isinstance(msg, wire.Control) and msg.command == "stop":
+        elif isinstance(msg, wire.Control) and msg.command in ("stop", "abort"):
             self.stopped = True
+            if msg.command == "abort":
+                raise NoEnvironment(f"the environment ended the run: {msg.reason}")
         elif isinstance(msg, wire.Control) and msg.command == "rejoin" and self.params is not None:
             self.rejoining = True  # the environment lost this robot: say hello again
 

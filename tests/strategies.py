@@ -22,6 +22,7 @@ VALID = [
     wire.Control(3, "stop", "run finished"),
     wire.Control(3, "rejoin", "the environment lost this robot"),
     wire.Hello(3, 4242, "lab-a", "0.1.0", NONCE, "10.0.0.3", True, "fresh"),
+    wire.Control(3, "abort", "the run did not start"),
 ]
 
 

@@ -233,12 +233,16 @@ def test_a_join_timeout_names_the_missing_ids_and_the_log_is_never_overwritten(
     swarm, tmp_path, lab
 ):
     logs = tmp_path / "logs"
-    args = ("--robots", "4", "--spawn", "1", "--join-timeout-s", "3")
-    first = swarm.wait(_up(swarm, lab, 7455, "late", logs, *args), timeout=60)
+    args = ("--robots", "4", "--spawn", "1", "--join-timeout-s", "4")
+    up = _up(swarm, lab, 7455, "late", logs, *args)
+    one = _robots(swarm, lab, "b", 7455, "late", "1")
+    first = swarm.wait(up, timeout=60)
     assert first.returncode == 4, first.stderr[-2000:]
-    assert "only 1 of 4 robots joined within 3 s; missing ids 1-3" in first.stderr
-    assert "swarm robot --ids 1-3" in first.stderr
-    again = swarm.wait(_up(swarm, lab, 7455, "late", logs, *args), timeout=60)
+    assert "only 2 of 4 robots joined within 4 s; missing ids 2-3" in first.stderr
+    assert "swarm robot --ids 2-3" in first.stderr
+    told = swarm.wait(one, timeout=30)  # not a normal end of run: it never started
+    assert told.returncode == 5 and "the run did not start" in told.stderr, told.stderr
+    again = swarm.wait(_up(swarm, lab, 7455, "late", logs, *args), timeout=60)  # the same id
     assert again.returncode == 2
     assert "exists already and is never overwritten" in again.stderr
     assert "--run-id late-2" in again.stderr
