@@ -71,7 +71,7 @@ def run_policy(run_id: str, n_robots: int) -> dict:
             {"id": f"{name}-policy", "rules": [*own, hub_inbox, *watch_env], "subjects": [name]}
         )
     topics = [f"{run}/{topic}" for topic in WATCHED_TOPICS]
-    tokens = [f"{run}/alive/**"]
+    tokens = [f"{run}/alive/**", f"{run}/version/**"]  # version: for `swarm doctor --pki`
     watcher = [
         allow("watcher-subscribe", ["declare_subscriber"], "ingress", topics),
         allow("watcher-receive", ["put"], "egress", topics),

@@ -6,6 +6,7 @@ what to do about it), 2 for a bad option.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -22,6 +23,13 @@ def doctor(
     listen: Annotated[
         str | None,
         typer.Option(help="Also check that this machine can listen on HOST:PORT (for 'swarm up')."),
+    ] = None,
+    pki_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--pki",
+            help="A secure run's certificates: probe it as its watcher (give --run-id too).",
+        ),
     ] = None,
 ) -> None:
     """Check an endpoint: reachability, round-trip time, versions, the runs and robots there,
@@ -41,7 +49,16 @@ def doctor(
         check_run_id_option(run_id)
     if listen is not None:
         _parse_listen(listen)
-    report = probe(connect, run_id, listen)
+    tls = None
+    if pki_dir is not None:
+        from environment import pki
+        from environment.errors import PkiError
+
+        try:
+            tls = pki.files(pki_dir, "watcher")
+        except PkiError as err:
+            raise typer.BadParameter(str(err), param_hint="'--pki'") from None
+    report = probe(connect, run_id, listen, tls)
     for finding in report.findings:
         mark = "ok " if finding.ok else "!! "
         typer.echo(mark + finding.text)

@@ -82,7 +82,10 @@ def check_tcp(report: Report, host: str, port: int) -> bool:
     return report.add(True, f"{host}:{port} accepts TCP connections (connect took {rtt_ms:.1f} ms)")
 
 
-def probe(connect: str | None, run_id: str | None = None, listen: str | None = None) -> Report:
+def probe(
+    connect: str | None, run_id: str | None = None, listen: str | None = None, tls=None
+) -> Report:
+    """Every check, in order; ``tls``: the watcher's certificate, to probe a secure run."""
     report = Report()
     if listen is not None:
         check_listen(report, listen)
@@ -93,7 +96,8 @@ def probe(connect: str | None, run_id: str | None = None, listen: str | None = N
     if proto in ("tcp", "tls") and not check_tcp(report, host.strip("[]"), int(port)):
         return report
     try:
-        session = bus.open_session(bus.make_config("client", connect=[connect]), timeout_s=5.0)
+        config = bus.make_config("client", connect=[connect], tls=tls)
+        session = bus.open_session(config, timeout_s=5.0)
     except bus.BusError as err:
         report.add(False, f"no Zenoh router answers at {connect}: {err}")
         return report
@@ -119,7 +123,11 @@ def _check_runs(report: Report, session, connect: str, run_id: str | None) -> No
         envs = _tokens(session, f"{wire.PREFIX}/*/alive/env")
         times.append((time.perf_counter() - started) * 1000)
     report.add(True, f"Zenoh session open; round trip to the router {statistics.median(times):.1f} ms (median of {ROUND_TRIPS})")  # fmt: skip
-    runs = sorted({r for r in map(wire.run_of_env_key, envs) if r is not None})
+    runs = {r for r in map(wire.run_of_env_key, envs) if r is not None}
+    if run_id is not None and run_id not in runs:  # a secure run answers only named queries
+        envs = _tokens(session, wire.alive_key(run_id, "env"))
+        runs |= {r for r in map(wire.run_of_env_key, envs) if r is not None}
+    runs = sorted(runs)
     if not runs:
         report.add(run_id is None, f"no run's environment is visible at {connect} (a router with no environment behind it yet?)")  # fmt: skip
     ours = wire.software_version()

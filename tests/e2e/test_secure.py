@@ -113,6 +113,11 @@ def test_a_secure_run_admits_only_its_robots_each_as_itself(swarm, tmp_path):
 
     try:
         wait(lambda: got["status"], "the hub waiting for robot 4")
+        doctor = swarm.run("doctor", "--connect", endpoint, "--run-id", RUN, "--pki", str(tmp_path / "pk"))  # fmt: skip
+        assert doctor.returncode == 0, doctor.stdout + doctor.stderr
+        assert (
+            f"run '{RUN}': swarm {wire.software_version()}, wire v{wire.VERSION}" in doctor.stdout
+        )
         attack()  # while the hub waits: robot 4's place is free
         time.sleep(0.5)
         late = swarm.start(
