@@ -16,6 +16,7 @@ interrupted.
 
 from __future__ import annotations
 
+import re
 import socket
 import time
 
@@ -92,6 +93,20 @@ class EnvLink:
             f"{', '.join(runs)}. Check --run-id (it is printed by 'swarm up')"
         )
 
+    def no_answer(self, connect: str, join_timeout_s: float) -> str:
+        """Why no welcome came within the join timeout, and what to do."""
+        if not self.seen:
+            return (
+                f"no environment of run '{self.run_id}' appeared at {connect} within "
+                f"{join_timeout_s:g} s (--join-timeout-s); start 'swarm up' there, or "
+                "check --connect and --run-id ('swarm doctor')"
+            )
+        return (
+            f"the environment of run '{self.run_id}' never answered its hello within "
+            f"{join_timeout_s:g} s: does it run another swarm version? (this robot: "
+            f"swarm {wire.software_version()}, wire v{wire.VERSION})"
+        )
+
     def close(self) -> list:
         return [self.watch, self.alarm]
 
@@ -109,3 +124,9 @@ def local_address(connect: str) -> str:
             return str(probe.getsockname()[0])[:64]
     except (OSError, ValueError, IndexError):
         return ""
+
+
+def same_words(robot: int, text: str) -> str:
+    """``text`` with this robot's own id written as ``<id>``, so the same failure of many
+    robots reads as one line (``swarm robot`` groups them)."""
+    return re.sub(rf"\b(robot|id) {robot}\b", r"\1 <id>", text)

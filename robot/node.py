@@ -18,7 +18,6 @@ from __future__ import annotations
 import heapq
 import math
 import os
-import re
 import secrets
 import signal
 import socket
@@ -86,6 +85,7 @@ class RobotNode:
         self.last_tick = -1
         self.last_feedback_tick = -1
         self.stopped = False
+        self.aborted: str | None = None  # why the run ended before it started (an abort)
 
     def _warn(self, text: str) -> None:
         """One line on stderr, at most one a second: a flood of bad messages is one count."""
@@ -128,21 +128,8 @@ class RobotNode:
                 if wrong is not None:
                     raise wrong
             if now >= self.join_deadline:
-                raise NoEnvironment(self._no_answer())
+                raise NoEnvironment(self.link.no_answer(self.connect, self.join_timeout_s))
             time.sleep(JOIN_POLL_S)
-
-    def _no_answer(self) -> str:
-        if not self.link.seen:
-            return (
-                f"no environment of run '{self.run_id}' appeared at {self.connect} within "
-                f"{self.join_timeout_s:g} s (--join-timeout-s); start 'swarm up' there, or "
-                "check --connect and --run-id ('swarm doctor')"
-            )
-        return (
-            f"the environment of run '{self.run_id}' never answered its hello within "
-            f"{self.join_timeout_s:g} s: does it run another swarm version? (this robot: "
-            f"swarm {wire.software_version()}, wire v{wire.VERSION})"
-        )
 
     def _welcome(self, msg: wire.Welcome) -> None:
         """Take the run's configuration; a welcome that is not for this process, or whose
@@ -227,8 +214,7 @@ class RobotNode:
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
         elif isinstance(msg, wire.Control) and msg.command in ("stop", "abort"):
             self.stopped = True
-            if msg.command == "abort":
-                raise NoEnvironment(f"the environment ended the run: {msg.reason}")
+            self.aborted = msg.reason if msg.command == "abort" else None
         elif isinstance(msg, wire.Control) and msg.command == "rejoin" and self.params is not None:
             self.rejoining = True  # the environment lost this robot: say hello again
 
@@ -372,6 +358,8 @@ def run_robot(
             give_up_s=give_up_s, restart=restart,
         )  # fmt: skip
         node.run()
+        if node.aborted is not None:
+            return say(link.EXIT_NO_ENV, f"the environment ended the run: {node.aborted}")
         return say(link.EXIT_OK, "")
     except Stop:
         return say(link.EXIT_INTERRUPTED, "")
@@ -388,9 +376,3 @@ def run_robot(
             node.close()
         if session is not None:
             session.close()
-
-
-def same_words(robot: int, text: str) -> str:
-    """``text`` with this robot's own id written as ``<id>``, so the same failure of many
-    robots reads as one line (``swarm robot`` groups them)."""
-    return re.sub(rf"\b(robot|id) {robot}\b", r"\1 <id>", text)

@@ -47,7 +47,8 @@ def _robot_main(
 ) -> None:
     from environment import pki
     from environment.acl import robot_name
-    from robot.node import run_robot, same_words
+    from robot.link import same_words
+    from robot.node import run_robot
 
     def report(robot: int, code: int, text: str) -> None:
         # one small write to a pipe shared by all robots: atomic (under PIPE_BUF)
