@@ -3,7 +3,8 @@
 Reads the run description (model config and emulation settings) from a JSON
 file, opens the hub, runs to the end and prints one ``SUMMARY {json}`` line.
 Exit codes: 0 done, 2 bad input, 3 the bus could not be set up, 4 robots did
-not join in time, 5 a robot cannot run the policy, 130 interrupted.
+not join in time (the message lists the missing ids), 5 a robot cannot run the policy,
+130 interrupted.
 """
 
 from __future__ import annotations
@@ -15,11 +16,11 @@ import os
 import signal
 import sys
 
-from environment import bus, pki
+from environment import bus, checkpoint, pki
 from environment import protocol as wire
 from environment.acl import run_policy
 from environment.emulation import Emulation
-from environment.errors import ConfigError, PkiError, RobotRefused
+from environment.errors import ConfigError, JoinTimeout, PkiError, RobotRefused
 from environment.node import EnvironmentNode
 from environment.recorder import Recorder
 
@@ -45,12 +46,19 @@ def _end_with_parent(parent_pid: int) -> None:
 
 
 def main_loop(
-    listen: list[str], run_id: str, config: dict, emu: Emulation, log_path: str, metadata: dict
+    listen: list[str],
+    run_id: str,
+    config: dict,
+    emu: Emulation,
+    log_path: str,
+    metadata: dict,
+    resume: dict | None = None,
 ) -> dict:
     """Open the hub, run the environment to the end, close everything; returns the summary.
 
     A secure run (``emu.pki_dir``) listens with mutual TLS, enforces the run's access
-    control policy, and signs its log's digest with the environment's key."""
+    control policy, and signs its log's digest with the environment's key. ``resume``: a
+    checkpoint (environment.checkpoint) to carry the run on from, in a new log segment."""
     tls = None if emu.pki_dir is None else pki.files(emu.pki_dir, "env")
     hub = bus.make_config(
         "router",
@@ -60,10 +68,13 @@ def main_loop(
         tls=tls,
         access_control=None if tls is None else run_policy(run_id, int(config["robots"])),
     )
+    bus.size_rx_runtime(int(config["robots"]))  # before the first session: docs/lan.md
     session = bus.open_session(hub)
     try:
         with Recorder(log_path, metadata=metadata) as recorder:
-            node = EnvironmentNode(session, run_id, config, emu, recorder, signer=tls)
+            node = EnvironmentNode(
+                session, run_id, config, emu, recorder, signer=tls, resume=resume
+            )
             try:
                 return node.run()
             finally:
@@ -85,6 +96,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log", required=True, help="the MCAP file to write")
     parser.add_argument("--parent-pid", type=int, help="end the run (cleanly) if this process dies")
     args = parser.parse_args(argv)
+    try:
+        wire.check_run_id(args.run_id)
+    except ValueError as err:
+        parser.error(f"--run-id: {err}")
     # explicit, so that SIGINT works even when started with it ignored (a shell's background job)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
@@ -94,13 +109,23 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.spec) as f:
             spec = json.load(f)
         emulation = Emulation.from_dict(spec["emulation"])
+        resume = spec.get("resume")
+        if resume is not None:
+            n_tasks = len(spec["config"]["world"]["loads"])
+            resume = checkpoint.validate(resume, n_tasks, int(spec["config"]["robots"]))
         summary = main_loop(
-            args.listen, args.run_id, spec["config"], emulation, args.log, spec.get("metadata", {})
+            args.listen,
+            args.run_id,
+            spec["config"],
+            emulation,
+            args.log,
+            spec.get("metadata", {}),
+            resume,
         )
     except PkiError as err:
         print(f"environment: {err}", file=sys.stderr)
         return 2
-    except TimeoutError as err:  # before OSError, of which it is a subclass
+    except (JoinTimeout, TimeoutError) as err:  # before OSError: not a bad run description
         print(f"environment: {err}", file=sys.stderr)
         return 4
     except bus.BusError as err:

@@ -6,8 +6,11 @@ expressions and payloads belong to the message modules.
 
 Conventions it enforces (from the project's Zenoh field notes):
 - multicast scouting off and explicit endpoints; a router never connects out;
-- everything that must arrive goes out with CongestionControl.BLOCK and
-  Reliability.RELIABLE;
+- everything a robot must get across goes out with CongestionControl.BLOCK and
+  Reliability.RELIABLE; the hub's sends are RELIABLE but DROP, so that one dead
+  link cannot stall the tick for everyone (``declare_hub_publisher``, docs/lan.md);
+- the hub's Zenoh RX runtime is sized for its links (``size_rx_runtime``): a link
+  that expires lingers in close() on an RX thread for 10 s (docs/lan.md);
 - subscribers use a FifoChannel drained by the caller's own loop (`drain`, from
   :mod:`environment.fifo`), never a callback.
 """
@@ -19,6 +22,8 @@ import json
 import os
 import re
 import socket
+import stat
+import struct
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -33,6 +38,7 @@ __all__ = [
     "FifoSubscriber",
     "check_endpoint",
     "declare_fifo_subscriber",
+    "declare_hub_publisher",
     "declare_liveliness_subscriber",
     "declare_ring_subscriber",
     "declare_reliable_publisher",
@@ -41,6 +47,7 @@ __all__ = [
     "free_tcp_port",
     "make_config",
     "open_session",
+    "size_rx_runtime",
 ]
 
 MODES = ("router", "client", "peer")
@@ -115,6 +122,11 @@ def make_config(
     _insert(config, "scouting/multicast/enabled", False)
     _insert(config, "listen/endpoints", listen)
     _insert(config, "connect/endpoints", connect)
+    if mode == "client":
+        # After a lost link a client retries its router 1, 2, 4, 4, ... s apart by default:
+        # every second instead, so a robot is back about a second after its cable (docs/lan.md).
+        retry = {"period_init_ms": 1000, "period_max_ms": 1000, "period_increase_factor": 2}
+        _insert(config, "connect/retry", retry)
     if mode == "router":
         # Gossip only tells a router about other nodes; never let it dial them. With
         # nothing to scout for, the scouting delay (500 ms) would only slow open().
@@ -184,6 +196,81 @@ def declare_reliable_publisher(
     )
 
 
+def declare_hub_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A hub's publisher to one robot (or to watchers): RELIABLE, but DROP rather than block.
+
+    A BLOCK put to a dead link waits until ``wait_before_close`` (5 s by default) once the
+    link's TCP buffer is full, and the hub's tick loop with it. With DROP a put waits at
+    most ``wait_before_drop`` (1 ms) for room in that link's queue; a healthy link, which
+    carries one observation per tick, never has a full queue (docs/lan.md).
+    """
+    return session.declare_publisher(
+        key,
+        congestion_control=zenoh.CongestionControl.DROP,
+        reliability=zenoh.Reliability.RELIABLE,
+        express=True,
+    )
+
+
+HUB_PUT = {"congestion_control": zenoh.CongestionControl.DROP}  # session.put(...) by the hub
+
+RX_THREADS_MIN, RX_THREADS_MAX = 4, 256
+
+
+def size_rx_runtime(links: int) -> str | None:
+    """Give Zenoh's RX runtime one thread per link the hub may lose at once (``links``,
+    bounded by RX_THREADS_MIN..MAX), unless ZENOH_RUNTIME is set already; returns what was
+    set. Must run before the process opens its first session (the runtime is built then).
+
+    Zenoh sets SO_LINGER 10 s on every TCP link and drops an expired link on an RX
+    thread, where close() then blocks for up to 10 s; with Zenoh's 2 RX threads, ten
+    links cut at once expire two at a time, 10 s apart, and the hub reads nothing from
+    anyone meanwhile (docs/lan.md, measured).
+    """
+    if "ZENOH_RUNTIME" in os.environ:
+        return None
+    threads = max(RX_THREADS_MIN, min(RX_THREADS_MAX, int(links) + 2))
+    os.environ["ZENOH_RUNTIME"] = f"(rx: (worker_threads: {threads}))"
+    return os.environ["ZENOH_RUNTIME"]
+
+
+def unlinger_sockets() -> int:
+    """Turn SO_LINGER off on this process's TCP sockets (Zenoh's links); returns how many.
+
+    Zenoh sets a 10 s linger on each link, so the close() of a link to a dead peer, which
+    Zenoh does on a runtime worker, blocks that worker up to 10 s; tasks queued behind it
+    (other links' lease checks) wait too, however many workers there are. With linger off,
+    close() returns at once and the kernel still sends what it can. Linux (/proc) only; a
+    no-op elsewhere. Each socket is reached through a duplicate of its descriptor, never
+    closed under Zenoh.
+    """
+    try:
+        fds = [int(fd) for fd in os.listdir("/proc/self/fd")]
+    except OSError:
+        return 0
+    off = struct.pack("ii", 0, 0)
+    done = 0
+    for fd in fds:
+        try:
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+                continue
+            with socket.socket(fileno=os.dup(fd)) as sock:
+                if sock.type != socket.SOCK_STREAM or sock.family not in _INET:
+                    continue
+                onoff, _ = struct.unpack(
+                    "ii", sock.getsockopt(socket.SOL_SOCKET, socket.SO_LINGER, 8)
+                )
+                if onoff:  # (Linux keeps the seconds after it is turned off: (0, 10))
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, off)
+                    done += 1
+        except OSError:
+            continue  # closed meanwhile, or not ours to change
+    return done
+
+
+_INET = (socket.AF_INET, socket.AF_INET6)
+
+
 def declare_fifo_subscriber(
     session: zenoh.Session, key: str, capacity: int = 10000
 ) -> FifoSubscriber:
@@ -242,17 +329,26 @@ def _insert(config: zenoh.Config, key: str, value: object) -> None:
     config.insert_json5(key, json.dumps(value))
 
 
+def zenoh_reason(error: Exception) -> str:
+    """Zenoh's error text without the Rust source path it ends with ("... at /root/.cargo/...
+    .rs:447.") and the endpoint wrappers ("Single(tcp/...)")."""
+    text = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(error)).strip()
+    return re.sub(r"Single\(([^)]*)\)", r"\1", text)
+
+
 def _open_failure(config: zenoh.Config, mode: str, timeout_s: float, error: Exception) -> str:
     if mode == "client":
         targets = _endpoints_of(config, "connect", mode)
         return (
             f"could not reach a Zenoh router at {targets} within {timeout_s:g} s: start the "
-            f"environment (the hub) first, or check --connect ({error})"
+            "environment (or the host's 'swarm router') first, or check --connect and that "
+            "its port is open ('swarm doctor --connect ...')"
         )
     targets = _endpoints_of(config, "listen", mode)
     return (
         f"could not open a Zenoh {mode} listening on {targets}: is the port already in use "
-        f"(another environment running)? pick a free port or check --listen ({error})"
+        "(another environment or router running), or the address not this machine's? pick a "
+        f"free port or check --listen ({zenoh_reason(error)})"
     )
 
 

@@ -23,3 +23,8 @@ class PkiError(EnvironmentError_):
 
 class RobotRefused(EnvironmentError_):
     """A robot cannot run the run's policy (it said so, and left); the message says which."""
+
+
+class JoinTimeout(EnvironmentError_):
+    """Not every robot joined within the join timeout; the message lists the missing ids.
+    (Not TimeoutError: that is an OSError, which means a bad run description here.)"""

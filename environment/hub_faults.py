@@ -99,7 +99,7 @@ class FaultDuties:
                 continue
             pub = self.obs_pubs.get(robot)
             if pub is None:
-                pub = self.obs_pubs[robot] = bus.declare_reliable_publisher(
+                pub = self.obs_pubs[robot] = bus.declare_hub_publisher(
                     self.session, wire.to_robot_key(self.run_id, robot, "obs")
                 )
             payload = wire.Obs(seen, robot, row, *fb).encode()

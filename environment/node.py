@@ -18,18 +18,20 @@ import time
 import numpy as np
 import zenoh
 
-from environment import bus, feedback, records, streams, world
+from environment import bus, checkpoint, feedback, records, streams, world
 from environment import protocol as wire
+from environment.admission import Admission
 from environment.alarm import Alarm
 from environment.commitments import Commitments
 from environment.counters import Counters
 from environment.door import Door
 from environment.emulation import Emulation
+from environment.errors import JoinTimeout
 from environment.faults import FaultModel
 from environment.hub_faults import FaultDuties
 from environment.injection import Injection
 from environment.journal import Journal
-from environment.membership import AGAIN, JOINED, Membership
+from environment.membership import Membership, id_ranges
 from environment.recorder import Recorder
 from environment.streams import Purpose
 from environment.timing import Timing
@@ -37,11 +39,19 @@ from environment.tokens import Tokens
 from environment.world import WorldParams
 
 TOKEN_GRACE_S = 1.0  # how long a hello may wait for its robot's liveliness token
+NOT_STARTED = "the run did not start (not every robot joined in time, or it was interrupted)"
 
 
-class EnvironmentNode(FaultDuties):
+class EnvironmentNode(Admission, FaultDuties):
     def __init__(
-        self, session, run_id: str, config: dict, emu: Emulation, recorder: Recorder, signer=None
+        self,
+        session,
+        run_id: str,
+        config: dict,
+        emu: Emulation,
+        recorder: Recorder,
+        signer=None,
+        resume: dict | None = None,
     ):
         self.session, self.run_id, self.config, self.emu = session, run_id, config, emu
         self.signer = signer  # a secure run: the environment's credentials sign the log
@@ -58,11 +68,10 @@ class EnvironmentNode(FaultDuties):
         )
         tasks, robots = np.arange(self.n_tasks), np.arange(self.expected)[:, None]
         self.noise_keys = streams.stream_key(self.seed, 0, Purpose.NOISE, robot=robots, task=tasks)
-        self.membership = Membership(self.expected)
+        self.membership = Membership(self.expected, wire.software_version())
         self.feedback: dict[int, feedback.Feedback] = {}  # id -> (tick, credited, reward, perf.)
         self.timing = Timing.from_dict(config.get("timing") or {})
         self.sent = feedback.SentObservations(depth=self.timing.obs_lag + feedback.DEPTH)
-        self.feedback_of: dict[int, dict] = {}  # tick -> robot -> feedback (for a lagged obs)
         self.counters = Counters()
         self.door = Door(self.membership, self.counters, self.n_tasks)
         model = FaultModel.from_dict(config.get("faults") or {})
@@ -79,9 +88,16 @@ class EnvironmentNode(FaultDuties):
         self.journal = Journal(session, run_id, recorder, self.state_name, self.n_tasks)
         self.robots_on = [0] * self.n_tasks
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
+        self.version_token = session.liveliness().declare_token(wire.version_key(run_id))
         self.tokens = Tokens(session, run_id, self.alarm.poke)
-        self.pub_world = bus.declare_reliable_publisher(session, wire.topic_key(run_id, "world"))
+        self.pub_world = bus.declare_hub_publisher(session, wire.topic_key(run_id, "world"))
         self.obs_pubs: dict[int, zenoh.Publisher] = {}
+        self.acked: dict[int, tuple[int, list]] = {}  # id -> (tick, state) of its last counted
+        self.checkpoint_at = time.monotonic()
+        self.waiting_for = list(range(self.expected))  # who must be in before the first tick
+        self.resumed = resume is not None  # until the first tick: robots get their state back
+        if resume is not None:
+            self.waiting_for = checkpoint.restore(self, resume)
 
     # --- helpers ------------------------------------------------------------------------------
 
@@ -92,7 +108,7 @@ class EnvironmentNode(FaultDuties):
         self.session.put(
             wire.to_robot_key(self.run_id, robot, kind),
             msg.encode(),
-            congestion_control=zenoh.CongestionControl.BLOCK,
+            **bus.HUB_PUT,  # never blocks on one robot's dead link (docs/lan.md)
         )
 
     def status(self, phase: str, force: bool = False, **extra) -> None:
@@ -113,55 +129,6 @@ class EnvironmentNode(FaultDuties):
         }
         self.journal.status(body)
 
-    # --- membership ---------------------------------------------------------------------------
-
-    def _poll_liveliness(self) -> None:
-        for robot, alive in self.tokens.poll():
-            self.membership.token(robot, alive)
-            held = self.membership.held(robot) if alive else None
-            if held is not None:
-                self._hello(robot, held)
-            if not alive and robot in self.membership:
-                self._remove(robot)
-                self.counters.count("leaves", robot)
-                self._fault("leave", robot, reason="liveliness token gone")
-        self.membership.check_refusals()  # a robot that said it cannot run the policy, and left
-
-    def _remove(self, robot: int) -> None:
-        self.membership.remove(robot)
-        self.feedback.pop(robot, None)
-        self.commits.forget(robot)
-
-    def _hello(self, robot: int, msg: wire.Hello) -> None:
-        info = {"pid": msg.pid, "host": msg.host, "version": msg.version}
-        outcome, reason = self._admit(robot, msg.nonce, info)
-        if outcome == JOINED and robot in self.membership.revived:  # back from its crash
-            self.membership.revived.discard(robot)
-            self._welcome_back(robot, msg.nonce, info)
-            return
-        if outcome == JOINED:
-            self.counters.count("joins", robot)
-            self._fault("join", robot, **info)
-        if outcome in (JOINED, AGAIN):
-            welcome = wire.Welcome(robot, self.tick, msg.nonce, self._robot_config())
-            self._send(robot, "welcome", welcome)
-            return
-        if outcome == "not_yet":  # a crashed robot's new process, early: it waits its turn
-            return
-        if outcome == "no_token":  # its token may be on its way: admitted when it comes
-            self.membership.hold(robot, msg, time.monotonic())
-            return
-        self.door.reject(robot, "hello", outcome, reason, self.tick, time.monotonic())
-        if outcome in ("id_taken", "killed", "unknown_id"):  # tell that process why: it leaves
-            self._send(robot, "refuse", wire.Refuse(robot, msg.nonce, reason))
-
-    def _admit(self, robot: int, nonce: int, info: dict) -> tuple[str, str | None]:
-        info = {**info, "joined_tick": self.tick + 1, "admitted_tick": self.tick}
-        return self.membership.admit(robot, nonce, info)
-
-    def _robot_config(self) -> dict:
-        return {**self.config, "injection": self.emu.injection()}
-
     # --- inbox --------------------------------------------------------------------------------
 
     def _handle(self, sample) -> None:
@@ -174,6 +141,10 @@ class EnvironmentNode(FaultDuties):
         robot, kind, msg = admitted
         if kind == "hello":
             self._hello(robot, msg)
+        elif kind == "other_version":
+            self._other_version(robot, msg)
+        elif kind == "lost":
+            self._invite(robot, "the environment lost this robot (a cut link?)")
         elif kind == "choice":
             self._choice(robot, msg)
         else:
@@ -217,12 +188,17 @@ class EnvironmentNode(FaultDuties):
 
     def wait_for_robots(self) -> None:
         deadline = time.monotonic() + self.emu.join_timeout_s
-        while len(self.membership) < self.expected:
+        while missing := [r for r in self.waiting_for if r not in self.membership]:
+            if time.monotonic() > deadline and self.resumed and len(self.membership):
+                self._not_back(missing)  # a resumed run goes on with the robots that came back
+                break
             if time.monotonic() > deadline:
-                raise TimeoutError(
+                missing = id_ranges(missing)
+                raise JoinTimeout(
                     f"only {len(self.membership)} of {self.expected} robots joined within "
-                    f"{self.emu.join_timeout_s:g} s: check that the robots can reach this "
-                    f"environment (--connect), or lower --robots"
+                    f"{self.emu.join_timeout_s:g} s; missing ids {missing}: start them "
+                    f"('swarm robot --ids {missing}' with this --run-id) and check that they "
+                    "can reach this environment (--connect; 'swarm doctor'), or lower --robots"
                 )
             # messages first, then tokens: a robot's last words come before its token's end
             for sample in self.inbox.take_queued([]):  # polled: see environment.alarm
@@ -236,6 +212,7 @@ class EnvironmentNode(FaultDuties):
     def step(self) -> bool:
         """One tick of docs/model.md; returns True when the run is cleared."""
         self.tick += 1
+        self.resumed = False
         tick = self.tick
         self.events = []
         for sample in self.inbox.take_queued([]):  # hellos and stragglers since the last tick
@@ -278,8 +255,6 @@ class EnvironmentNode(FaultDuties):
         zeros = [0.0] * self.n_tasks
         seen = [self.commits.current[r].row if r in working else zeros for r in members]
         self.feedback = feedback.after_work(tick, ids, choice, seen, work, self.n_tasks)
-        self.feedback_of[tick] = self.feedback
-        self.feedback_of.pop(tick - self.timing.obs_lag - 2, None)
         self.loads = work.loads
         floor = self.timing.obs_lag + self.timing.act_lag  # the least staleness the model allows
         for robot, msg, status, effect in self.events:
@@ -290,6 +265,7 @@ class EnvironmentNode(FaultDuties):
                 )
                 continue
             late = effect - msg.tick > floor
+            self.acked[robot] = (msg.tick, msg.state)  # what a resumed run restores it to
             self.counters.count("choices_late" if late else "choices_in_time", robot)
             self._log_decision(
                 robot,
@@ -318,6 +294,10 @@ class EnvironmentNode(FaultDuties):
         self.journal.record(records.WORLD, body)
         self.robots_on = body["robots_on"]
         self.pub_world.put(json.dumps(body))
+        if time.monotonic() - self.checkpoint_at >= checkpoint.EVERY_S:
+            self.checkpoint_at = time.monotonic()
+            self.journal.record(checkpoint.TOPIC, checkpoint.snapshot(self))
+            bus.unlinger_sockets()  # watchers' links too (docs/lan.md)
         self.status("running")
         return bool(world.is_cleared(self.world, self.loads, tick))
 
@@ -354,7 +334,7 @@ class EnvironmentNode(FaultDuties):
             self._flush_log(final=True)
             self.journal.recorder.add_metadata("robots", self.membership.record())
             self.journal.seal(summary, self.signer)
-            self.stop_robots()
+            self.stop_robots(started=first_tick_ns is not None)
             # with the config, so a watcher from anywhere can put the oracle beside the makespan
             log = self.journal.recorder.path
             self.status("done", force=True, summary=summary, config=self.config, log=log)
@@ -376,9 +356,11 @@ class EnvironmentNode(FaultDuties):
             "per_robot": {str(k): dict(v) for k, v in sorted(self.counters.per_robot.items())},
         }
 
-    def stop_robots(self) -> None:
+    def stop_robots(self, started: bool = True) -> None:
+        """``stop`` (a normal end) the robots, or ``abort`` them if the run never started."""
+        command, reason = ("stop", "run finished") if started else ("abort", NOT_STARTED)
         for robot in sorted(set(self.membership.members) | set(self.obs_pubs)):
-            self._send(robot, "control", wire.Control(robot, "stop", "run finished"))
+            self._send(robot, "control", wire.Control(robot, command, reason))
 
     def close(self) -> None:
         bus.close_all(
@@ -387,6 +369,7 @@ class EnvironmentNode(FaultDuties):
                 self.inbox,
                 self.tokens,
                 self.token,
+                self.version_token,
                 self.pub_world,
                 self.journal,
                 *self.obs_pubs.values(),

@@ -65,3 +65,18 @@ class Injector:
         # one draw per tick and direction: two halves of the same 53-bit uniform
         u = self._draw(Purpose.DELAY, 2 * tick + int(outbound))
         return max(0.0, p.delay_ms + p.jitter_ms * (2.0 * u - 1.0))
+
+
+LOSS_SILENCE = 1000  # ticks: far beyond any loss run a model of loss would draw
+
+
+def silence(model) -> int:
+    """The longest run of ticks the fault schedule may send this robot nothing, plus one:
+    an observation further ahead than that is forged or garbled (and, believed, would make
+    the robot ignore every real one until the forged tick). Raises on a malformed model."""
+    if not isinstance(model, dict):
+        raise TypeError(f"faults must be a map: {model!r:.60}")
+    gap = 1 + (LOSS_SILENCE if model.get("loss") else 0)
+    for part in model.get("partitions") or ():
+        gap += int(part["end"]) - int(part["start"])
+    return min(gap, 10**6)

@@ -6,43 +6,41 @@ to ``swarm/<run>/to/<id>/*``. Lean imports (no typer, rich or matplotlib), so
 thirty of them start fast on two cores.
 
 Lifecycle: declare a liveliness token, say hello until welcomed (the welcome
-carries the run's configuration), then answer observations until told to stop,
-killed (an injected crash), or the environment has been gone for a while.
+carries the run's configuration) or refused, then answer observations until
+told to stop, killed (an injected crash), or the environment has been gone
+longer than ``give_up_s``. When the environment comes back after losing it (a
+cut link), or asks it to, the robot says hello again (a *rejoin*), keeping its
+policy state or starting fresh (``restart``). Exit codes: ``robot.link``.
 """
 
 from __future__ import annotations
 
-import heapq
-import json
 import math
 import os
 import secrets
 import signal
 import socket
 import sys
-import threading
 import time
 
 import numpy as np
-import zenoh
 
-from environment import bus, pki
+from environment import bus
 from environment import protocol as wire
+from robot import link
 from robot.errors import PolicyConfigError, PolicyLoadError
-from robot.faults import FaultParams, Injector
+from robot.faults import FaultParams, Injector, silence
+from robot.held import Held
+from robot.keep import StateFile
+from robot.link import CRASHED_TO_RESTART, EnvLink, NoEnvironment
 from robot.policy import Feedback, RobotKeys
 from robot.registry import PolicySpec
 
 HELLO_EVERY_S = 0.25
 JOIN_POLL_S = 0.005
-ENV_GONE_S = 5.0  # leave when the environment's token has been gone this long
 WARN_EVERY_S = 1.0
-REFUSED = 5  # exit code: this robot cannot run the run's policy
-CRASHED_TO_RESTART = 75  # exit code of an injected crash its launcher restarts (robot.node)
-
-
-class Stop(Exception):
-    """Raised by the signal handler to unwind the loop cleanly."""
+JOIN_TIMEOUT_S = 60.0  # as `swarm up --join-timeout-s`: start robots any time before it
+GIVE_UP_S = 120.0  # how long a robot waits for an environment it lost
 
 
 class Refused(Exception):
@@ -53,11 +51,27 @@ class RobotNode:
     """One robot: its Zenoh entities, its policy state, its injected faults."""
 
     def __init__(
-        self, session, run_id: str, robot: int, state_dir: str | None = None, restore=False
+        self,
+        session,
+        run_id: str,
+        robot: int,
+        *,
+        connect: str = "",
+        join_timeout_s: float = JOIN_TIMEOUT_S,
+        give_up_s: float = GIVE_UP_S,
+        restart: str = "keep",
+        state_dir: str | None = None,
+        restore: bool = False,
     ) -> None:
         self.run_id, self.robot = run_id, robot
-        self.state_dir, self.restore, self.keep_state = state_dir, restore, False
-        self.session = session
+        self.session, self.connect, self.restart = session, connect, restart
+        # a crash restart (the fault schedule's K@T+D): where it keeps its state, and whether
+        # this process is that restart
+        self.state_dir, self.restore, self.kept = state_dir, restore, None
+        self.join_deadline = time.monotonic() + join_timeout_s
+        self.join_timeout_s = join_timeout_s
+        self.rejoining = False  # lost and back: saying hello again until welcomed
+        self.next_hello = 0.0
         self.nonce = secrets.randbits(63)  # this process's incarnation, in every message it sends
         self.limits = wire.Limits()  # the task count is known once welcomed
         self.heard_tick = -1  # the newest tick the environment is known to have opened
@@ -69,32 +83,15 @@ class RobotNode:
         self.pub_choice = bus.declare_reliable_publisher(session, key("choice"))
         self.pub_report = bus.declare_reliable_publisher(session, key("report"))
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, robot))
-        self.env_seen_gone: float | None = None
-        self.env_watch = session.liveliness().declare_subscriber(
-            wire.alive_key(run_id, "env"), self._on_env_token, history=True
-        )
+        self.link = EnvLink(session, run_id, wire.to_robot_key(run_id, robot, "wake"), give_up_s)
         self.spec: PolicySpec | None = None
         self.params = None  # the policy's parameters, once welcomed
         self.refused: str | None = None  # why this robot cannot run the run's policy
-        self.pending: list[tuple[float, int, str, object]] = []  # (due, seq, kind, item)
-        self._seq = 0
+        self.held = Held()  # messages delayed by injection, until due
         self.last_tick = -1
         self.last_feedback_tick = -1
         self.stopped = False
-
-    def _on_env_token(self, sample) -> None:  # a Zenoh callback: no blocking, no Zenoh calls
-        gone = sample.kind == zenoh.SampleKind.DELETE
-        self.env_seen_gone = time.monotonic() if gone else None
-        if gone:  # wake the blocked main loop later if the environment stays gone
-            timer = threading.Timer(ENV_GONE_S, self._env_gone)
-            timer.daemon = True
-            timer.start()
-
-    def _env_gone(self) -> None:
-        gone = self.env_seen_gone
-        if gone is not None and time.monotonic() - gone >= ENV_GONE_S * 0.99:
-            print(f"robot {self.robot}: the environment is gone; leaving", file=sys.stderr)
-            os.kill(os.getpid(), signal.SIGTERM)  # unwinds the main loop through Stop
+        self.aborted: str | None = None  # why the run ended before it started (an abort)
 
     def _warn(self, text: str) -> None:
         """One line on stderr, at most one a second: a flood of bad messages is one count."""
@@ -108,18 +105,36 @@ class RobotNode:
 
     # --- lifecycle ------------------------------------------------------------------------
 
-    def join(self) -> None:
+    def _hello(self, rejoin: bool) -> bytes:
         host = socket.gethostname()[: wire.MAX_TEXT]
-        hello = wire.Hello(self.robot, os.getpid(), host, _version(), self.nonce).encode()
+        address = link.local_address(self.connect)
+        return wire.Hello(
+            self.robot, os.getpid(), host, wire.software_version(), self.nonce, address, rejoin,
+            self.restart,
+        ).encode()  # fmt: skip
+
+    def join(self) -> None:
+        """Say hello until welcomed; NoEnvironment when the run's environment cannot be
+        found (only other runs are visible, or nothing answers within the join timeout)."""
+        hello = self._hello(rejoin=False)
+        started, looked = time.monotonic(), False
         # Polls rather than a timed drain: a timed wait would leave a helper thread handing
         # over every later message (one thread switch more per tick; see environment.bus).
         next_hello = 0.0
         while self.spec is None and not self.stopped:
-            if time.monotonic() >= next_hello:
+            now = time.monotonic()
+            if now >= next_hello:
                 self.pub_hello.put(hello)
-                next_hello = time.monotonic() + HELLO_EVERY_S
+                next_hello = now + HELLO_EVERY_S
             for sample in self.inbox.take_queued([]):
                 self._dispatch(sample)
+            if not looked and not self.link.present and now - started >= link.LOOK_S:
+                looked = True  # once: a wrong --run-id is answered at once
+                wrong = self.link.wrong_run(self.connect)
+                if wrong is not None:
+                    raise wrong
+            if now >= self.join_deadline and self.spec is None and not self.stopped:
+                raise NoEnvironment(self.link.no_answer(self.connect, self.join_timeout_s))
             time.sleep(JOIN_POLL_S)
 
     def _welcome(self, msg: wire.Welcome) -> None:
@@ -137,16 +152,22 @@ class RobotNode:
             faults = Injector(FaultParams.from_dict(config.get("injection", {})), seed, self.robot)
             model = config.get("faults") or {}
             keep = isinstance(model, dict) and model.get("restart") == "keep"
-            gap = _silence(model)
+            gap = silence(model)
             self.keys = RobotKeys.make(seed, np.array([self.robot]), n_tasks)
             self.state = spec.policy.initial_state(spec.params, self.keys)
         except Exception as err:  # the policy's own code runs here: whatever it raises, leave
             self._refuse(config.get("policy"), err)
             return
         self.spec, self.params, self.faults = spec, spec.params, faults
-        self.keep_state = keep and self.state_dir is not None
-        if self.keep_state and self.restore:
-            self._restore_state()
+        self.kept = (
+            StateFile(self.state_dir, self.run_id, self.robot) if keep and self.state_dir else None
+        )
+        if self.kept is not None and self.restore:
+            try:
+                self.state = self.kept.load(self.state.shape)
+            except ValueError as err:
+                self._warn(f"starts fresh: {err}")
+        self.restore = False  # a later (fresh) rejoin of this process starts from scratch
         self.limits = wire.Limits(n_tasks=n_tasks)
         self.heard_tick, self.max_gap = msg.tick, gap
 
@@ -168,12 +189,23 @@ class RobotNode:
             for sample in bus.drain(self.inbox, self._wait_s()):
                 self._dispatch(sample)
             self._release_due()
+            self._keep_in_touch()
+
+    def _keep_in_touch(self) -> None:
+        """Leave once the environment has been gone too long; say hello again once it is back."""
+        self.link.check_gone()
+        if self.link.take_came_back():
+            self.rejoining = True
+        if self.rejoining and self.link.present and time.monotonic() >= self.next_hello:
+            self.pub_hello.put(self._hello(rejoin=True))
+            self.next_hello = time.monotonic() + HELLO_EVERY_S
+            self.link.alarm.set(self.next_hello)
 
     def _wait_s(self) -> float | None:
-        """Block until the next message, or until the next held (delayed) message is due."""
-        if not self.pending:
-            return None  # one thread hand-over cheaper than a timed wait (environment.bus)
-        return max(0.0, self.pending[0][0] - time.monotonic())
+        """Block until the next message, or until the next held (delayed) message is due;
+        None when nothing is held: one thread hand-over cheaper than a timed wait
+        (environment.bus)."""
+        return self.held.wait_s()
 
     # --- messages -------------------------------------------------------------------------
 
@@ -193,11 +225,15 @@ class RobotNode:
         if isinstance(msg, wire.Welcome):
             if self.spec is None and self.refused is None:
                 self._welcome(msg)
+                self._restore(msg)
+            elif self.rejoining and msg.nonce == self.nonce:
+                self._rewelcome(msg)
+                self._restore(msg)
         elif isinstance(msg, wire.Refuse):
             if msg.nonce == self.nonce:
                 raise Refused(msg.reason)
         elif isinstance(msg, wire.Obs):
-            # Ticks come one by one, but for the silences of the fault schedule (_silence):
+            # Ticks come one by one, but for the silences of the fault schedule (robot.faults.silence):
             # one further ahead is forged or garbled, and would make the robot ignore the
             # real ones after it.
             if self.spec is not None and msg.tick <= self.heard_tick + self.max_gap:
@@ -207,13 +243,49 @@ class RobotNode:
             if msg.restart_after > 0:  # a crash to come back from: its launcher restarts it
                 os._exit(CRASHED_TO_RESTART)  # still no goodbye, no cleanup
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
-        elif isinstance(msg, wire.Control) and msg.command == "stop":
+        elif isinstance(msg, wire.Control) and msg.command in ("stop", "abort"):
             self.stopped = True
+            self.aborted = msg.reason if msg.command == "abort" else None
+        elif isinstance(msg, wire.Control) and msg.command == "rejoin" and self.spec is not None:
+            self.rejoining = True  # the environment lost this robot: say hello again
+
+    def _rewelcome(self, msg: wire.Welcome) -> None:
+        """Admitted again after a rejoin: counted from the environment's next tick, with the
+        state it kept or (``restart`` fresh) the initial one."""
+        self.rejoining = False
+        if self.restart == "fresh":
+            self.spec = None
+            self._welcome(msg)
+            if self.spec is None:  # a welcome it could not use: it has left (_refuse)
+                return
+        # the environment's word on where the run is (a resumed one may be behind this robot)
+        self.heard_tick = msg.tick
+        self.last_tick = min(self.last_tick, msg.tick)
+        print(f"robot {self.robot}: rejoined the run at tick {msg.tick + 1}", file=sys.stderr)
+
+    def _restore(self, msg: wire.Welcome) -> None:
+        """After a resumed environment: take back the state of its last acknowledged choice
+        and learn again from that choice's feedback (environment.checkpoint)."""
+        restore = msg.config.get("restore") if self.spec is not None else None
+        if restore is None or msg.nonce != self.nonce:
+            return
+        try:
+            tick = wire.TICK.check("restore.tick", restore["tick"], self.limits)
+            state = wire.Numbers().check("restore.state", restore["state"], self.limits)
+            state = np.asarray([state], dtype=np.float64)
+            if state.shape != self.state.shape:
+                raise TypeError(f"a state of shape {state.shape}, not {self.state.shape}")
+        except (wire.ProtocolError, KeyError, TypeError) as err:
+            self._warn(f"ignored a restore it cannot use: {err!s:.200}")
+            return
+        self.state = state
+        self.last_feedback_tick = tick - 1
+        self.last_tick = self.heard_tick = msg.tick
 
     def _receive_obs(self, obs: wire.Obs) -> None:
         delay = self.faults.delay_ms(obs.tick, outbound=False)
         if delay > 0:
-            self._hold(delay, "obs", (obs, delay))
+            self.held.hold(delay, "obs", (obs, delay))
         else:
             self._act(obs, 0.0)
 
@@ -230,39 +302,16 @@ class RobotNode:
         if task is None:
             return
         state = self.state[0].tolist()
-        if self.keep_state:
-            self._save_state(obs.tick, state)
+        if self.kept is not None:
+            self.kept.save(obs.tick, state)
         delay = self.faults.delay_ms(obs.tick, outbound=True)
         choice = wire.Choice(obs.tick, self.robot, task, state, obs_delay_ms, delay, self.nonce)
         copies = 2 if self.faults.duplicate_choice(obs.tick) else 1
         for _ in range(copies):  # an injected duplicate: the environment must be idempotent
             if delay > 0:
-                self._hold(delay, "choice", choice)
+                self.held.hold(delay, "choice", choice)
             else:
                 self.pub_choice.put(choice.encode())
-
-    def _state_file(self) -> str:
-        return os.path.join(self.state_dir, f"{self.run_id}-robot-{self.robot}.json")
-
-    def _save_state(self, tick: int, state: list[float]) -> None:
-        """The state it decides with, where a restarted process of this robot finds it
-        (``--restart keep``); written whole or not at all."""
-        path = self._state_file()
-        with open(path + ".part", "w") as f:
-            json.dump({"robot": self.robot, "tick": tick, "state": state}, f)
-        os.replace(path + ".part", path)
-
-    def _restore_state(self) -> None:
-        try:
-            with open(self._state_file()) as f:
-                saved = json.load(f)
-            state = np.asarray(saved["state"], dtype=np.float64)[None, :]
-            if state.shape != self.state.shape or not np.isfinite(state).all():
-                raise ValueError(f"a state of shape {state.shape}")
-        except (OSError, ValueError, KeyError, TypeError) as err:
-            self._warn(f"starts fresh: no usable state file to restore ({err!s:.120})")
-            return
-        self.state = state
 
     def _decide(self, obs: wire.Obs) -> int | None:
         """Learn from the feedback the observation carries, then choose (None: a bad obs)."""
@@ -288,14 +337,8 @@ class RobotNode:
             self._warn(f"ignored feedback out of range in obs {obs.tick}")
         return ok
 
-    def _hold(self, delay_ms: float, kind: str, item) -> None:
-        self._seq += 1
-        heapq.heappush(self.pending, (time.monotonic() + delay_ms / 1000.0, self._seq, kind, item))
-
     def _release_due(self) -> None:
-        now = time.monotonic()
-        while self.pending and self.pending[0][0] <= now:
-            _, _, kind, item = heapq.heappop(self.pending)
+        for kind, item in self.held.due():
             if kind == "obs":
                 self._act(*item)
             else:
@@ -305,80 +348,10 @@ class RobotNode:
         bus.close_all(
             (
                 self.token,
-                self.env_watch,
+                *self.link.close(),
                 self.inbox,
                 self.pub_hello,
                 self.pub_choice,
                 self.pub_report,
             )
         )
-
-
-LOSS_SILENCE = 1000  # ticks: far beyond any loss run a model of loss would draw
-
-
-def _silence(model) -> int:
-    """The longest run of ticks the fault schedule may send this robot nothing, plus one:
-    an observation further ahead than that is forged or garbled (and, believed, would make
-    the robot ignore every real one until the forged tick). Raises on a malformed model."""
-    if not isinstance(model, dict):
-        raise TypeError(f"faults must be a map: {model!r:.60}")
-    gap = 1 + (LOSS_SILENCE if model.get("loss") else 0)
-    for part in model.get("partitions") or ():
-        gap += int(part["end"]) - int(part["start"])
-    return min(gap, 10**6)
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("swarm")
-    except PackageNotFoundError:
-        return "0+unknown"
-
-
-def run_robot(
-    connect: str,
-    run_id: str,
-    robot: int,
-    lease_ms: int | None = None,
-    tls: pki.TlsFiles | None = None,
-    state_dir: str | None = None,
-    restore: bool = False,
-) -> int:
-    """The whole life of one robot process; returns its exit code (0 a normal end, 3 no bus,
-    4 refused by the environment, 5 it cannot run the policy, 75 an injected crash to restart).
-    ``tls``: its certificate, for a secure run; ``state_dir``: where it keeps its state for a
-    restart (``--restart keep``), and ``restore``: it is that restart."""
-
-    def on_signal(signum, _frame):
-        raise Stop(signal.Signals(signum).name)
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    session = None
-    node = None
-    try:
-        session = bus.open_session(
-            bus.make_config("client", connect=[connect], lease_ms=lease_ms, tls=tls),
-            timeout_s=15.0,
-        )
-        node = RobotNode(session, run_id, robot, state_dir, restore)
-        node.run()
-        return REFUSED if node.refused else 0
-    except Stop:
-        return 0
-    except Refused as err:
-        print(f"robot {robot}: the environment refused it: {err}", file=sys.stderr)
-        return 4
-    except bus.BusError as err:
-        print(f"robot {robot}: {err}", file=sys.stderr)
-        return 3
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.close()
-        if session is not None:
-            session.close()

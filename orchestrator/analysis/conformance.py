@@ -3,8 +3,8 @@
 :func:`trace_differences` compares an emulated run's log with the batch
 simulator's trajectory for the same configuration and seed, tick by tick: the
 world (loads, arrivals, work, robots per task) and every robot's choice. An
-empty list means the two backends agree; in lockstep with no injected faults
-they must.
+empty list means the two backends agree; in lockstep they must, whatever the
+faults and lags (the emulator applies the simulator's draws of them).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.analysis.logread import iter_messages
+from orchestrator.analysis.runlog import COUNTED, read_run
 from orchestrator.config import RunConfig
 from orchestrator.sim import TickRecord, simulate
 
@@ -30,16 +30,16 @@ def trace_differences(log_path: str | Path, cfg: RunConfig, limit: int = 20) -> 
     Tick by tick: the world (loads, arrivals, work, robots per task, robots alive) and every
     robot's decision: a robot that got its observation decided the simulator's task, and it
     counted exactly when its choice arrived; a robot that did not (crashed, cut off, its
-    observation lost) has no decision in the log at all."""
-    worlds: dict[int, dict] = {}
+    observation lost) has no decision in the log at all. A decision is logged under the
+    tick of the observation it was made on (``obs_lag`` ticks before the tick it was made
+    in). A resumed run's log is read with its later segments, as one run (runlog.read_run)."""
+    run = read_run(log_path)
+    worlds = {w["tick"]: w for w in run.world}
     decisions: dict[tuple[int, int], tuple[int, bool]] = {}  # (robot, tick) -> (task, counted)
-    for msg in iter_messages(log_path):
-        if msg.topic == "/world":
-            worlds[msg.data["tick"]] = msg.data
-        elif msg.topic.startswith("/robot/") and msg.topic.endswith("/choice"):
-            d = msg.data
-            counted = bool(d.get("in_time", True) or d.get("late")) and not d.get("lost")
-            decisions[(int(msg.topic.split("/")[2]), d["tick"])] = (d["task"], counted)
+    for robot, rows in run.choices.items():
+        for tick, task, status, _ in rows:
+            decisions[(robot, tick)] = (task, status in COUNTED)
+    lag = cfg.timing.obs_lag if cfg.timing is not None else 0
     out: list[str] = []
     expected = simulated_trace(cfg)
     if len(worlds) != len(expected):
@@ -60,8 +60,8 @@ def trace_differences(log_path: str | Path, cfg: RunConfig, limit: int = 20) -> 
             if not np.array_equal(np.asarray(got.get(name)), want):
                 out.append(f"tick {rec.tick}: {name} {got.get(name)} != simulated {want.tolist()}")
         made = rec.choice if rec.made is None else rec.made
-        for robot in range(cfg.robots):
-            logged = decisions.get((robot, rec.tick))
+        for robot in range(cfg.robots if rec.tick >= lag else 0):  # nothing seen before L
+            logged = decisions.get((robot, rec.tick - lag))
             if rec.decides is not None and not rec.decides[robot]:
                 if logged is not None:
                     out.append(f"tick {rec.tick}: robot {robot} decided; simulated, it could not")

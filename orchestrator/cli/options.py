@@ -312,17 +312,16 @@ def build_config(
         raise typer.BadParameter(option_name(str(err))) from None
 
 
-_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
 
 
 def check_run_id(run_id: str) -> str:
-    if not _RUN_ID.match(run_id):
-        raise typer.BadParameter(
-            f"use letters, digits, '.', '_' or '-' (up to 64), got {run_id!r}",
-            param_hint="'--run-id'",
-        )
-    return run_id
+    from environment.protocol import check_run_id as check
+
+    try:
+        return check(run_id)
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="'--run-id'") from None
 
 
 def parse_host_port(text: str, option: str) -> tuple[str, int]:

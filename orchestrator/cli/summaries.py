@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+import typer
 from rich.console import Console
 from rich.table import Table
 
@@ -99,3 +101,17 @@ def print_up_summary(s: dict, title: str | None = None) -> None:
     console.print(table)
     if s.get("log"):
         console.print(f"log: {s['log']}")
+
+
+def finish_up(summary: dict, json_out: bool) -> None:
+    """Print a run's summary; exit as the run went (130 interrupted, else the environment's
+    own code: 3 no bus, 4 robots did not join, 5 a robot cannot run the policy)."""
+    if json_out:
+        print(json.dumps(summary))
+    else:
+        print_up_summary(summary)
+    if summary.get("interrupted"):
+        raise typer.Exit(130)
+    if summary.get("error"):
+        code = summary.get("environment_exit_code")
+        raise typer.Exit(code if code in (2, 3, 4, 5) else 1)

@@ -34,15 +34,29 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import analyze, experiment, experiment_faults, pki, policy, sim, up, watch
+    from orchestrator.cli import (
+        analyze,
+        doctor,
+        experiment,
+        experiment_faults,
+        pki,
+        policy,
+        robots,
+        router,
+        sim,
+        up,
+        watch,
+    )
 
     assert experiment_faults.faults  # registered on the experiment app by importing it
 
     policies = policy.catalogue()  # the registered policies and their parameters, in --help
     app.command("sim", epilog=policies)(sim.sim)
     app.command("up", epilog=policies)(up.up)
-    app.command("robot")(up.robot)
+    app.command("robot")(robots.robot)
     app.command("watch")(watch.watch)
+    app.command("router")(router.router)
+    app.command("doctor")(doctor.doctor)
     app.command("analyze")(analyze.analyze)
     app.command("compare")(analyze.compare)
     app.add_typer(analyze.log_app, name="log")

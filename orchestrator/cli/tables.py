@@ -91,6 +91,9 @@ def analysis_sheets(result: dict) -> list[Sheet]:
     sheets.append(table)
     sheets.append(_tasks(runs))
     sheets += _messages(runs)
+    membership = _membership(runs)
+    if membership.rows:
+        sheets.append(membership)
     return sheets
 
 
@@ -129,6 +132,23 @@ def analysis_csv(result: dict) -> str:
         for r in runs
     ]
     return csv_text(header, rows)
+
+
+def _membership(runs: list[dict]) -> Sheet:
+    """One row per emulated run: joins, rejoins, leaves, who left, and from which hosts."""
+    from environment.membership import id_ranges
+
+    heads = ("joins", "rejoins", "leaves", "left", "hosts")
+    sheet = Sheet("membership", [Column("run", "left"), *(Column(h) for h in heads)])
+    for r in runs:
+        m = r.get("membership")
+        if m:
+            left = id_ranges(m["left"]) if m["left"] else "-"
+            sheet.add(
+                _name(r), str(m["joins"]), str(m["rejoins"]), str(m["leaves"]), left,
+                ", ".join(m["hosts"]),
+            )  # fmt: skip
+    return sheet
 
 
 def _interval(s: dict, digits: int = 2) -> str:

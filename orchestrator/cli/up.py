@@ -1,10 +1,7 @@
-"""`swarm up`: one emulated run, every robot its own process; `swarm robot`: robots for a remote run."""
+"""`swarm up`: one emulated run, every robot its own process (`swarm robot`: robots for a remote run)."""
 
 from __future__ import annotations
 
-import json
-import signal
-import socket
 import sys
 import time
 from pathlib import Path
@@ -154,12 +151,24 @@ def up(
     lease_ms: LeaseOpt = None,
     pki_dir: PkiOpt = None,
     foxglove: o.FoxgloveOpt = None,
+    resume: Annotated[
+        Path | None,
+        typer.Option(
+            help="Carry on the run of this log from its last checkpoint (its environment died); "
+            "every other option comes from the log.",
+            rich_help_panel=EMU,
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option(help="No live progress display.")] = False,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
     ] = False,
 ) -> None:
     """Run the process emulator: an environment hub and one OS process per robot, over Zenoh."""
+    if resume is not None:
+        from orchestrator.cli.resume import resume_run
+
+        return resume_run(resume, quiet=quiet, json_out=json_out)
     if algorithm == ORACLE:
         raise typer.BadParameter(
             "oracle is a central allocator with no robots of its own; use it in 'swarm sim'",
@@ -196,10 +205,7 @@ def up(
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{run_id}.mcap"
     if log_path.exists():
-        raise typer.BadParameter(
-            f"{log_path} exists already; pick another --run-id or --log-dir",
-            param_hint="'--run-id'",
-        )
+        raise typer.BadParameter(log_exists(log_dir, run_id), param_hint="'--run-id'")
     from orchestrator.emulate.foxglove import FoxgloveError
     from orchestrator.emulate.run import run_emulation
 
@@ -218,16 +224,22 @@ def up(
         )
     except FoxgloveError as err:
         raise typer.BadParameter(str(err), param_hint="'--foxglove'") from None
-    if json_out:
-        print(json.dumps(summary))
-    else:
-        from orchestrator.cli.summaries import print_up_summary
+    from orchestrator.cli.summaries import finish_up
 
-        print_up_summary(summary)
-    if summary.get("interrupted"):
-        raise typer.Exit(130)
-    if summary.get("error"):
-        raise typer.Exit(1)
+    finish_up(summary, json_out)
+
+
+def log_exists(log_dir: Path, run_id: str) -> str:
+    """Why a run may not reuse ``run_id`` here, and a free one to use instead."""
+    n = 2
+    while (log_dir / f"{run_id}-{n}.mcap").exists():
+        n += 1
+    return (
+        f"{log_dir / (run_id + '.mcap')} exists already and is never overwritten: choose "
+        f"another run id on every machine (e.g. --run-id {run_id}-{n}), or another --log-dir; "
+        f"to continue that run after its environment died: swarm up --resume "
+        f"{log_dir / (run_id + '.mcap')}"
+    )
 
 
 def _check_security(pki_dir: Path | None, spawn: int, host: str) -> None:
@@ -249,61 +261,3 @@ def _check_security(pki_dir: Path | None, spawn: int, host: str) -> None:
         pki.check_run(pki_dir, spawn)
     except PkiError as err:
         raise typer.BadParameter(str(err), param_hint="'--pki'") from None
-
-
-def robot(
-    connect: Annotated[
-        str, typer.Option(help="The environment's endpoint, e.g. tcp/192.168.1.10:7447.")
-    ],
-    run_id: Annotated[str, typer.Option(help="The run to join (printed by 'swarm up').")],
-    ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
-    lease_ms: LeaseOpt = None,
-    pki_dir: PkiOpt = None,
-) -> None:
-    """Start robot processes on this machine for a run whose environment runs elsewhere."""
-    from environment.bus import check_endpoint
-    from orchestrator.emulate.launch import RobotFleet, parse_ids
-
-    try:
-        check_endpoint(connect, "connect")
-    except ValueError as err:
-        raise typer.BadParameter(str(err), param_hint="'--connect'") from None
-    try:
-        robot_ids = parse_ids(ids)
-    except ValueError as err:
-        raise typer.BadParameter(str(err), param_hint="'--ids'") from None
-    if pki_dir is not None:
-        from environment import pki
-        from environment.acl import robot_name
-        from environment.errors import PkiError
-
-        try:
-            for robot_id in robot_ids:
-                pki.files(pki_dir, robot_name(robot_id))
-        except PkiError as err:
-            raise typer.BadParameter(str(err), param_hint="'--pki'") from None
-        if not connect.startswith("tls/"):
-            raise typer.BadParameter(
-                f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
-                param_hint="'--connect'",
-            )
-    fleet = RobotFleet(
-        connect, run_id, lease_ms, None if pki_dir is None else str(pki_dir.resolve())
-    )
-    fleet.start(robot_ids)
-    print(
-        f"started {len(robot_ids)} robots on {socket.gethostname()} for run {run_id} at {connect}",
-        file=sys.stderr,
-    )
-    try:
-        while fleet.revive() or fleet.alive():  # a robot crashed to come back starts again
-            fleet.wait(0.5)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        codes = fleet.stop()
-    bad = {r: c for r, c in codes.items() if c not in (0, None, -signal.SIGKILL)}
-    if bad:
-        print(f"robots that failed (id: exit code): {bad}", file=sys.stderr)
-        raise typer.Exit(1)

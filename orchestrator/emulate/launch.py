@@ -27,7 +27,7 @@ def _robot_context():
     global _CONTEXT
     if _CONTEXT is None:
         _CONTEXT = multiprocessing.get_context("forkserver")
-        _CONTEXT.set_forkserver_preload(["robot.node"])
+        _CONTEXT.set_forkserver_preload(["robot.process"])
     return _CONTEXT
 
 
@@ -44,40 +44,61 @@ def _stop_forkserver() -> None:
 
 
 def _robot_main(
-    connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir, state_dir, restore
+    connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir, options: dict, reports
 ) -> None:
     from environment import pki
     from environment.acl import robot_name
-    from robot.node import run_robot
+    from robot.link import same_words
+    from robot.process import run_robot
+
+    def report(robot: int, code: int, text: str) -> None:
+        # one small write to a pipe shared by all robots: atomic (under PIPE_BUF)
+        reports.send((robot, code, same_words(robot, text)[:1500]))
 
     tls = None if pki_dir is None else pki.files(pki_dir, robot_name(robot))
-    sys.exit(run_robot(connect, run_id, robot, lease_ms, tls, state_dir, restore))
+    kwargs = dict(options, report=None if reports is None else report)
+    sys.exit(run_robot(connect, run_id, robot, lease_ms, tls, **kwargs))
 
 
 class RobotFleet:
     """The robot processes this machine runs for one run (``pki_dir``: a secure run's
-    certificates, each robot presenting its own).
+    certificates, each robot presenting its own). ``options``: run_robot's keyword options
+    (join_timeout_s, give_up_s, restart). With ``grouped``, each robot's last words come
+    back to this process (``last_words``) instead of going to stderr one robot at a time.
 
     A robot that exits with CRASHED_TO_RESTART was crashed by the run's fault
     schedule to come back: :meth:`revive` starts a new process for its id, which
     finds the state its predecessor kept in the fleet's state directory."""
 
     def __init__(
-        self, connect: str, run_id: str, lease_ms: int | None = None, pki_dir: str | None = None
+        self,
+        connect: str,
+        run_id: str,
+        lease_ms: int | None = None,
+        pki_dir: str | None = None,
+        *,
+        options: dict | None = None,
+        grouped: bool = False,
     ) -> None:
         self.connect, self.run_id, self.lease_ms = connect, run_id, lease_ms
-        self.pki_dir = pki_dir
+        self.pki_dir, self.options = pki_dir, dict(options or {})
         self.processes: dict[int, multiprocessing.Process] = {}
         self._state = tempfile.TemporaryDirectory(prefix="swarm-robots-")  # gone with the fleet
         self.restarts = 0
+        # a pipe rather than a queue: no semaphore for the resource tracker to lose
+        self._inbox, self._reports = (
+            _robot_context().Pipe(duplex=False) if grouped else (None, None)
+        )
+        self.words: dict[int, tuple[int, str]] = {}
 
     def start(self, ids: Iterable[int], restore: bool = False) -> None:
         ctx = _robot_context()
+        options = {**self.options, "state_dir": self._state.name, "restore": restore}
         for robot in ids:
             args = (self.connect, self.run_id, robot, self.lease_ms, self.pki_dir)
             proc = ctx.Process(
                 target=_robot_main,
-                args=(*args, self._state.name, restore),
+                args=(*args, options, self._reports),
                 name=f"robot-{robot}",
                 daemon=False,
             )
@@ -86,13 +107,24 @@ class RobotFleet:
 
     def revive(self) -> list[int]:
         """Start again every robot whose injected crash is one to come back from."""
-        from robot.node import CRASHED_TO_RESTART
+        from robot.link import CRASHED_TO_RESTART
 
         due = [r for r, p in self.processes.items() if p.exitcode == CRASHED_TO_RESTART]
         if due:
             self.start(due, restore=True)
             self.restarts += len(due)
         return due
+
+    def last_words(self) -> dict[str, list[int]]:
+        """What the robots that ended said, each text with the ids that said it."""
+        while self._inbox is not None and self._inbox.poll():
+            robot, code, text = self._inbox.recv()
+            self.words[robot] = (code, text)
+        grouped: dict[str, list[int]] = {}
+        for robot, (_, text) in sorted(self.words.items()):
+            if text:
+                grouped.setdefault(text, []).append(robot)
+        return grouped
 
     def alive(self) -> int:
         return sum(p.is_alive() for p in self.processes.values())

@@ -36,9 +36,14 @@ def run_emulation(
     foxglove: tuple[str, int] | None = None,
     scenario: dict | None = None,
     say=lambda text: print(text, file=sys.stderr, flush=True),
+    resume: dict | None = None,
+    segment: dict | None = None,
 ) -> dict:
     """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary; with
-    ``foxglove`` (host, port), serve it live over the Foxglove WebSocket protocol too."""
+    ``foxglove`` (host, port), serve it live over the Foxglove WebSocket protocol too.
+
+    ``resume``: a checkpoint to carry an earlier run on from (environment.checkpoint), and
+    ``segment`` the metadata saying which segment of that run this log is."""
     started_ns = time.time_ns()
     if port == 0:
         port = bus.free_tcp_port() if host in ("127.0.0.1", "localhost") else 7447
@@ -57,9 +62,11 @@ def run_emulation(
         "mode": "lockstep" if emu.lockstep else "async",
         "source": "emulator",
         "started_ns": started_ns,
+        "spawn": spawn,
         **({"scenario": scenario} if scenario else {}),  # a --faults file, as it was
+        **(segment or {}),
     }
-    spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata}
+    spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata, "resume": resume}
     bridge = None
     if foxglove is not None:  # before any process: a port in use then costs nothing
         from orchestrator.emulate.foxglove import FoxgloveBridge

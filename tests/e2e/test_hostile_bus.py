@@ -59,7 +59,10 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
             time.sleep(0.05)
 
     def hello(robot, nonce=1, host="ghost"):
-        return _pack(robot=robot, pid=1, host=host, version="0", nonce=nonce)
+        return _pack(
+            robot=robot, pid=1, host=host, version=wire.software_version(), nonce=nonce,
+            address="", rejoin=False, restart="keep",
+        )  # fmt: skip
 
     try:
         wait(lambda: status.get("phase") == "waiting" and status.get("alive") == 4, "4 joins")
@@ -133,12 +136,9 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
         for key, payload in attacks:
             s.put(key, payload, congestion_control=BLOCK)
         flood = 30_000
-        for i in range(flood):
-            s.put(  # BLOCK: every one of them reaches the hub (DROP would shed some)
-                wire.robot_key(RUN, 1, "choice"),
-                b"\xc1" + i.to_bytes(4, "big"),
-                congestion_control=BLOCK,
-            )
+        for i in range(flood):  # BLOCK: what is counted is the door's, not the sender's drops
+            key = wire.robot_key(RUN, 1, "choice")
+            s.put(key, b"\xc1" + i.to_bytes(4, "big"), congestion_control=BLOCK)
         done = swarm.wait(up, timeout=180)
     finally:
         for sub in subs:

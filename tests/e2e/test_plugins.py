@@ -154,11 +154,11 @@ def test_a_robot_that_cannot_load_the_policy_says_so_and_leaves(plugged, swarm, 
     robot = swarm.run(
         "robot", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", "refused", "--ids", "0"
     )
-    assert robot.returncode == 1
+    assert robot.returncode == 6
     assert "robot 0: cannot run policy 'egreedy'" in robot.stderr
-    assert "unknown policy 'egreedy'" in robot.stderr and "(id: exit code): {0: 5}" in robot.stderr
+    assert "unknown policy 'egreedy'" in robot.stderr and "(id: exit code): {0: 6}" in robot.stderr
     done = plugged.wait(up, timeout=60)
-    assert done.returncode == 1
+    assert done.returncode == 5
     assert "robot 0 cannot run the run's policy (unknown policy 'egreedy'" in done.stderr
     faults = [m.data for m in iter_messages(tmp_path / "logs" / "refused.mcap", topics="/fault")]
     assert [f["kind"] for f in faults if f["robot"] == 0][:2] == ["join", "policy"]

@@ -252,15 +252,16 @@ def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
     first = swarm.start("robot", *connect, "--ids", "3")
     wait_for(lambda w: len(w) > 20, "the run start")
     os.killpg(first.pid, signal.SIGINT)
-    assert swarm.wait(first, timeout=30).returncode == 0
+    assert swarm.wait(first, timeout=30).returncode == 130  # interrupted, not a normal end
     wait_for(lambda w: w and w[-1]["alive"] == 3, "robot 3 leave")
     stranger = swarm.run("robot", *connect, "--ids", "9", timeout=60)
-    assert stranger.returncode == 1 and "not in this run" in stranger.stderr, stranger.stderr
+    assert stranger.returncode == 4 and "not in this run" in stranger.stderr, stranger.stderr
+    assert stranger.stderr.count("not in this run") == 1  # one line, not one per robot
     late = swarm.start("robot", *connect, "--ids", "3")
     wait_for(lambda w: w and w[-1]["alive"] == 4, "robot 3 rejoin")
     wait_for(lambda w: len(w) > 20 + sum(x["alive"] == 4 for x in w), "robot 3 work")
     os.killpg(late.pid, signal.SIGINT)
-    assert swarm.wait(late, timeout=30).returncode == 0
+    assert swarm.wait(late, timeout=30).returncode == 130
     done = swarm.wait(up, timeout=90)
     assert done.returncode == 0, done.stderr[-2000:]
     log = read_log(path)
@@ -315,3 +316,16 @@ def test_a_killed_orchestrator_takes_its_run_down_cleanly(swarm, tmp_path):
         warnings.simplefilter("error", TornLogWarning)  # closed properly, not torn
         summary = [m.data for m in iter_messages(path, topics="/summary")]
     assert summary and summary[0]["interrupted"] is True
+
+
+def test_robots_with_no_router_to_reach_say_so_once_without_rust_paths(swarm):
+    from environment import bus
+
+    port = bus.free_tcp_port()  # nothing listens there
+    args = ("--connect", f"tcp/127.0.0.1:{port}", "--run-id", "nobody", "--ids", "0-3")
+    done = swarm.run("robot", *args, "--join-timeout-s", "2", timeout=60)
+    assert done.returncode == 3, done.stderr
+    assert done.stderr.count("could not reach a Zenoh router") == 1, done.stderr
+    assert "robots 0-3: could not reach a Zenoh router at tcp/127.0.0.1" in done.stderr
+    assert ".rs:" not in done.stderr and "swarm doctor" in done.stderr
+    assert not swarm.leftovers()

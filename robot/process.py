@@ -1,0 +1,88 @@
+"""The whole life of one robot process: its Zenoh session, its node, its exit code.
+
+``run_robot`` opens the session (a client of the environment's hub), runs
+:class:`robot.node.RobotNode` until the run ends, and turns how it ended into
+the exit code of ``robot.link`` (and one line saying why). Ctrl-C and SIGTERM
+unwind it cleanly; nothing is left open.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+from environment import bus, pki
+from robot import link
+from robot.link import NoEnvironment
+from robot.node import GIVE_UP_S, JOIN_TIMEOUT_S, Refused, RobotNode
+
+
+class Stop(Exception):
+    """Raised by the signal handler to unwind the loop cleanly."""
+
+
+def run_robot(
+    connect: str,
+    run_id: str,
+    robot: int,
+    lease_ms: int | None = None,
+    tls: pki.TlsFiles | None = None,
+    *,
+    join_timeout_s: float = JOIN_TIMEOUT_S,
+    give_up_s: float = GIVE_UP_S,
+    restart: str = "keep",
+    state_dir: str | None = None,
+    restore: bool = False,
+    report=None,
+) -> int:
+    """The whole life of one robot process; returns its exit code (``robot.link``: 0 a
+    normal end of run, 3 no bus, 4 refused, 5 no environment, 6 it cannot run the policy,
+    75 an injected crash its launcher restarts, 130 interrupted). ``tls``: its certificate,
+    for a secure run; ``state_dir``: where it keeps its state for a crash restart, and
+    ``restore``: it is that restart. ``report(robot, code, text)`` is told why it ended
+    (default: one line on stderr)."""
+
+    def on_signal(signum, _frame):
+        raise Stop(signal.Signals(signum).name)
+
+    def say(code: int, text: str) -> int:
+        if report is not None:
+            report(robot, code, text)
+        elif text:
+            print(f"robot {robot}: {text}", file=sys.stderr)
+        return code
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    session = None
+    node = None
+    try:
+        session = bus.open_session(
+            bus.make_config("client", connect=[connect], lease_ms=lease_ms, tls=tls),
+            timeout_s=min(join_timeout_s, 15.0),
+        )
+        node = RobotNode(
+            session, run_id, robot, connect=connect, join_timeout_s=join_timeout_s,
+            give_up_s=give_up_s, restart=restart, state_dir=state_dir, restore=restore,
+        )  # fmt: skip
+        node.run()
+        if node.refused is not None:  # said on stderr already
+            return say(link.EXIT_POLICY, "")
+        if node.aborted is not None:
+            return say(link.EXIT_NO_ENV, f"the environment ended the run: {node.aborted}")
+        return say(link.EXIT_OK, "")
+    except Stop:
+        return say(link.EXIT_INTERRUPTED, "")
+    except Refused as err:
+        return say(link.EXIT_REFUSED, f"the environment refused it: {err}")
+    except NoEnvironment as err:
+        return say(link.EXIT_NO_ENV, str(err))
+    except bus.BusError as err:
+        return say(link.EXIT_NO_BUS, str(err))
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.close()
+        if session is not None:
+            session.close()
