@@ -37,8 +37,8 @@ class Commitments:
         older observation than the robot's newest; ("future_tick", why) for an impossible one."""
         if seen > tick:
             return "future_tick", f"choice for future tick {seen} (open tick is {tick})"
-        if seen <= self.newest.get(robot, -1):
-            newest = self.newest[robot]
+        newest = self.newest.get(robot, -1)
+        if seen <= newest:
             return "superseded", f"decided on tick {seen}, older than its newest ({newest})"
         return "", None
 
@@ -47,7 +47,8 @@ class Commitments:
         self.newest[robot] = seen
         effect = tick + self.timing.act_lag
         self.pending.setdefault(effect, {})[robot] = Commitment(task, seen, row)
-        self.expected.discard(robot)
+        if seen == tick - self.timing.obs_lag:  # its answer to this tick's observation
+            self.expected.discard(robot)
         return effect
 
     def close(self, tick: int, members) -> tuple[dict[int, int], set[int], dict[int, int]]:

@@ -118,7 +118,8 @@ class FaultDuties:
         sent_at = msg.tick + self.timing.obs_lag  # it answered the observation sent then
         if not (self.injection.choice_lost(robot, sent_at) or self.injection.cut[robot]):
             return False
-        self.commits.expected.discard(robot)
+        if msg.tick == self.tick - self.timing.obs_lag:  # its answer to this tick's obs
+            self.commits.expected.discard(robot)  # (not a late copy of an older one)
         if (robot, msg.tick) in self.lost_choices:  # its injected duplicate: lost as well
             return True
         self.lost_choices.add((robot, msg.tick))
