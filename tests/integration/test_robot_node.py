@@ -137,7 +137,9 @@ def test_a_robot_whose_environment_comes_back_says_hello_again(hub):
     assert again.rejoin and again.restart == "keep" and again.nonce == hello.nonce
     welcome(session, 2, again, tick=40)
     time.sleep(0.3)
-    session.put(wire.to_robot_key(RUN, 2, "obs"), wire.Obs(41, 2, [1.0] * 4, -1, -1, 0, -1).encode())
+    session.put(
+        wire.to_robot_key(RUN, 2, "obs"), wire.Obs(41, 2, [1.0] * 4, -1, -1, 0, -1).encode()
+    )
     assert next_message(inbox, "choice")[1].tick == 41  # beyond its old ticks: it took the welcome
     session.put(wire.to_robot_key(RUN, 2, "control"), wire.Control(2, "stop", "end").encode())
     assert proc.wait(10) == 0
