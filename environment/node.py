@@ -287,9 +287,7 @@ class EnvironmentNode(Admission, FaultDuties):
             wasted=int(work.wasted),
             idle=len(ids) - busy,
             silent=len(members) - len(fresh),
-            staleness_mean=float(np.mean(list(stale.values()))) if stale else None,
-            staleness_max=max(stale.values(), default=None),
-            persisted=len(set(working) - fresh),
+            **records.staleness(stale.values(), len(set(working) - fresh)),
         )
         self.journal.record(records.WORLD, body)
         self.robots_on = body["robots_on"]

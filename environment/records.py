@@ -34,6 +34,22 @@ def world(tick, loads, arrivals, work, robots_on, alive, **extra) -> dict:
     }
 
 
+def staleness(ages, persisted: int) -> dict:
+    """The /world fields of a tick's staleness: ``ages`` are the ticks since the observation
+    each working robot's work was decided on; ``persisted`` how many work on a commitment
+    no fresh choice renewed this tick. ``staleness_hist``: [[age, robots], ...] by age."""
+    ages = [int(a) for a in ages]
+    counts: dict[int, int] = {}
+    for a in ages:
+        counts[a] = counts.get(a, 0) + 1
+    return {
+        "staleness_mean": float(np.mean(ages)) if ages else None,
+        "staleness_max": max(ages, default=None),
+        "staleness_hist": [[a, n] for a, n in sorted(counts.items())],
+        "persisted": int(persisted),
+    }
+
+
 def choice(tick, task, in_time=True, **extra) -> dict:
     return {"tick": int(tick), "task": int(task), "in_time": bool(in_time), **extra}
 

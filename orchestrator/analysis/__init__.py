@@ -1,6 +1,6 @@
 """Post-hoc analysis of run logs: reading MCAP logs back (torn ones too), the measures, plots.
 
-Owns logread, runlog, measures, delivery, conformance and plots. May import the
+Owns logread, runlog, measures, delivery, staleness, conformance and plots. May import the
 core, ``orchestrator.config``/``stats`` and the simulator (for the oracle's
 reference); never the emulator's launcher or the CLI. Imports no Zenoh.
 """
@@ -15,6 +15,7 @@ from orchestrator.analysis.logread import (
 from orchestrator.analysis.measures import (
     EMULATED_MEASURES,
     MEASURES,
+    STALENESS_MEASURES,
     aggregate,
     curves,
     run_measures,
@@ -24,6 +25,7 @@ from orchestrator.analysis.runlog import RunLog, read_run
 __all__ = [
     "EMULATED_MEASURES",
     "MEASURES",
+    "STALENESS_MEASURES",
     "LogError",
     "RunLog",
     "TornLogWarning",

@@ -21,6 +21,7 @@ import numpy as np
 from orchestrator.analysis.delivery import message_counts, staleness
 from orchestrator.analysis.membership import membership_summary
 from orchestrator.analysis.runlog import COUNTED, RunLog
+from orchestrator.analysis.staleness import work_staleness
 from orchestrator.config import RunConfig
 from orchestrator.stats import summarize
 
@@ -34,6 +35,12 @@ MEASURES = (
     ("wasted_ticks", "wasted (robot-ticks)", True),
     ("idle_ticks", "idle (robot-ticks)", None),
     ("switches_per_robot", "switches per robot", True),
+)
+# ... of runs whose /world carries the work's staleness (commitments; analysis.staleness)
+STALENESS_MEASURES = (
+    ("work_staleness", "work's staleness (ticks, mean)", True),
+    ("stale_work", "work on stale decisions (share)", True),
+    ("persisted_work", "work on persisted commitments (share)", None),
 )
 FAULT_KINDS = ("loss", "crash", "restart", "partition_start", "duplicate", "delay", "leave")
 
@@ -223,6 +230,10 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
         "policy": policy_summary(run),
         "faults": fault_counts(run),
         "workforce_lost": workforce_lost(run, n),
+        "staleness_of_work": (stale_work := work_staleness(run, n)),
+        "work_staleness": None if stale_work is None else stale_work["mean"],
+        "stale_work": None if stale_work is None else stale_work["stale_share"],
+        "persisted_work": None if stale_work is None else stale_work["persisted_share"],
         "verified": None if run.verdict is None else run.verdict.ok,
         "verification": None if run.verdict is None else run.verdict.text,
     }
@@ -251,6 +262,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
 def aggregate(runs: list[dict]) -> dict:
     """The mean, std and 95% interval over runs of every scalar measure (None values left out)."""
     keys = [k for k, _, _ in MEASURES]
+    if any(r.get("work_staleness") is not None for r in runs):
+        keys += [k for k, _, _ in STALENESS_MEASURES]
     if any(r["source"] == "emulator" for r in runs):
         keys += [k for k, _, _ in EMULATED_MEASURES]
     out = {}

@@ -7,7 +7,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.text import Text
 
-from orchestrator.analysis import EMULATED_MEASURES, MEASURES
+from orchestrator.analysis import EMULATED_MEASURES, MEASURES, STALENESS_MEASURES
 from orchestrator.cli.sheets import Column, Sheet, csv_text, markdown, print_sheets
 from orchestrator.cli.summaries import policy_label
 
@@ -47,12 +47,17 @@ SHORT = {
 
 
 def _digits(key: str) -> int:
-    return 3 if key == "ratio" else 2 if key in ("switches_per_robot", "staleness_ticks") else 1
+    if key in ("ratio", "stale_work", "persisted_work"):
+        return 3
+    return 2 if key in ("switches_per_robot", "staleness_ticks", "work_staleness") else 1
 
 
 def _measures(runs: list[dict]) -> tuple:
     emulated = any(r["source"] == "emulator" for r in runs)
-    return MEASURES + (EMULATED_MEASURES if emulated else ())
+    stale = any(r.get("work_staleness") is not None for r in runs)
+    return (
+        MEASURES + (STALENESS_MEASURES if stale else ()) + (EMULATED_MEASURES if emulated else ())
+    )
 
 
 def headline(result: dict) -> str:
@@ -91,6 +96,9 @@ def analysis_sheets(result: dict) -> list[Sheet]:
     sheets.append(table)
     sheets.append(_tasks(runs))
     sheets += _messages(runs)
+    ages = _staleness(runs)
+    if ages.rows:
+        sheets.append(ages)
     membership = _membership(runs)
     if membership.rows:
         sheets.append(membership)
@@ -263,3 +271,27 @@ def print_claims(claims, out_dir: Path, wall_s: float) -> None:
         sheet.add(str(c.number), c.text, c.effect, c.verdict, section=True)
     print_sheets([sheet], console)
     console.print(f"wrote {out_dir}/REPORT.md, results.csv and figures in {wall_s:.1f} s")
+
+
+def _staleness(runs: list[dict]) -> Sheet:
+    """The staleness of the work, over every run: robot-ticks by the age of their decision."""
+    counts: dict[int, int] = {}
+    floor = None
+    for r in runs:
+        s = r.get("staleness_of_work")
+        if s:
+            floor = s["floor"]
+            for age, n in s["hist"]:
+                counts[age] = counts.get(age, 0) + n
+    sheet = Sheet(
+        "staleness of the work" + (f" ({len(runs)} runs)" if len(runs) > 1 else ""),
+        [Column("age (ticks)"), Column("robot-ticks"), Column("share"), Column("cumulative")],
+        caption=f"age: ticks since the observation the work was decided on; stale: older than "
+        f"obs_lag + act_lag = {floor}",
+    )
+    total, cum = sum(counts.values()), 0
+    for age, n in sorted(counts.items()):
+        cum += n
+        mark = " (stale)" if floor is not None and age > floor else ""
+        sheet.add(f"{age}{mark}", str(n), f"{n / total:.3f}", f"{cum / total:.3f}")
+    return sheet

@@ -45,6 +45,7 @@ class TickRecord:
     counts: np.ndarray | None = None  # (N,) bool: ... and whose choice arrived
     alive: int | None = None  # robots in the run (not crashed); None: all
     staleness: np.ndarray | None = None  # (N,) ticks since the work's observation (-1 idle)
+    fresh: np.ndarray | None = None  # (N,) bool: a choice renewed the robot's commitment
 
 
 @dataclass(frozen=True)
@@ -262,6 +263,7 @@ class Chunk:
         arrived = self._arrivals(tick)
         loads = self.loads
         feedback = made = stimulus = None
+        fresh = None
         decides = everyone if faults is None else faults.decides
         counts = everyone if faults is None else faults.counts
         if runs.algorithm == ORACLE:  # central, no lag: it assigns whom it can reach
@@ -271,6 +273,7 @@ class Chunk:
             )
             pipe.task = np.where(counts, choice, pipe.task)
             pipe.obs = np.where(counts, tick, pipe.obs)
+            fresh = counts & alive
             work = world.apply_work(loads, choice, runs.rates)
         else:
             noise = self.noise[0] if (self.noise == self.noise[0]).all() else self.noise
@@ -283,7 +286,8 @@ class Chunk:
                 check_choice(runs.spec.name, made, self.state.shape[:-1], runs.K)
                 pipe.send(tick, made, seen, decides & counts, on)
                 made = np.where(decides, made, -1)
-            choice = pipe.working(tick, alive, pipe.commit(tick))
+            fresh = pipe.commit(tick)
+            choice = pipe.working(tick, alive, fresh)
             work = world.apply_work(loads, choice, runs.rates)
             reward = world.rewards(pipe.seen, choice, work.robots_on)  # on what they decided
             feedback = pipe.feedback[tick] = Feedback(work.performed, choice, reward)
@@ -303,7 +307,7 @@ class Chunk:
         if self.logged:
             self.record = record(
                 tick, arrived, runs.K, work, stimulus, choice, feedback, self.state, made,
-                faults, pipe.staleness(tick, choice),
+                faults, pipe.staleness(tick, choice), fresh,
             )  # fmt: skip
 
     def _tally(self, choice: np.ndarray, work: world.Work, faults=None) -> None:
@@ -359,7 +363,7 @@ class Chunk:
 
 def record(
     tick, arrived, n_tasks, work, stimulus, choice, feedback, state, made=None, faults=None,
-    staleness=None,
+    staleness=None, fresh=None,
 ) -> TickRecord:  # fmt: skip
     return TickRecord(
         tick=tick,
@@ -379,4 +383,5 @@ def record(
         counts=None if faults is None else faults.counts[0],
         alive=None if faults is None else int(faults.alive[0].sum()),
         staleness=None if staleness is None else staleness[0],
+        fresh=None if fresh is None else fresh[0],
     )

@@ -8,6 +8,7 @@ times are synthetic: the wall-clock start plus one millisecond per tick.
 
 from __future__ import annotations
 
+import collections
 import socket
 import time
 from pathlib import Path
@@ -41,43 +42,22 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
     before = {"state": state0, "feedback": None}
     path.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(path, metadata=metadata) as log:
+        lag, act = cfg.timing.obs_lag, cfg.timing.act_lag
+        past: collections.deque = collections.deque(maxlen=lag + 1)  # (stimulus, feedback)
 
         def on_tick(rec: TickRecord) -> None:
             t_ns = start_ns + rec.tick * TICK_NS
-            fb = before["feedback"]
-            everyone = np.ones(cfg.robots, dtype=bool)
-            decides = everyone if rec.decides is None else rec.decides
-            counts = everyone if rec.counts is None else rec.counts
-            made = rec.choice if rec.made is None else rec.made
-            for i in range(cfg.robots):
-                if not decides[i]:  # crashed, cut off, or its observation lost: no decision
-                    continue
-                if rec.stimulus is not None:
-                    extra = {"feedback_tick": rec.tick - 1 if fb is not None else -1}
-                    if fb is not None:
-                        extra.update(
-                            performed=int(fb.performed[i]),
-                            credited=int(fb.credited[i]),
-                            reward=int(fb.reward[i]),
-                        )
-                    log.write(
-                        records.robot_topic(i, "obs"),
-                        records.obs(rec.tick, rec.stimulus[i], **extra),
-                        log_time_ns=t_ns,
-                    )
-                if not cfg.oracle:
-                    log.write(
-                        records.robot_topic(i, "state"),
-                        records.state(rec.tick, spec.state_name, before["state"][i]),
-                        log_time_ns=t_ns,
-                    )
-                lost = {} if counts[i] else {"lost": True}  # its choice did not arrive
-                log.write(
-                    records.robot_topic(i, "choice"),
-                    records.choice(rec.tick, made[i], in_time=bool(counts[i]), **lost),
-                    log_time_ns=t_ns,
-                )
+            past.append((rec.stimulus, before["feedback"]))
+            seen = rec.tick - lag  # the observation the robots decided on at this tick
+            if seen >= 0:
+                _decisions(log, rec, seen, *past[0], t_ns)
             alive = cfg.robots if rec.alive is None else rec.alive
+            counts = rec.counts if rec.fresh is None else rec.fresh
+            extra = {}
+            if rec.staleness is not None:  # commitments: how old the work's decisions are
+                working = rec.staleness >= 0
+                renewed = working if rec.fresh is None else working & rec.fresh
+                extra = records.staleness(rec.staleness[working], working.sum() - renewed.sum())
             log.write(
                 records.WORLD,
                 records.world(
@@ -89,11 +69,48 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
                     alive,
                     wasted=rec.wasted,
                     idle=alive - int((rec.choice >= 0).sum()),
-                    silent=alive - int(counts.sum()),
+                    silent=alive - (alive if counts is None else int(counts.sum())),
+                    **extra,
                 ),
                 log_time_ns=t_ns,
             )
             before["state"], before["feedback"] = rec.state, rec.feedback
+
+        def _decisions(log, rec: TickRecord, seen: int, stimulus, fb, t_ns: int) -> None:
+            """Each robot's decision of this tick, logged under the tick it decided on."""
+            everyone = np.ones(cfg.robots, dtype=bool)
+            decides = everyone if rec.decides is None else rec.decides
+            counts = everyone if rec.counts is None else rec.counts
+            made = rec.choice if rec.made is None else rec.made
+            when = {"counted_tick": rec.tick + act} if lag or act else {}
+            for i in range(cfg.robots):
+                if not decides[i]:  # crashed, cut off, or its observation lost: no decision
+                    continue
+                if stimulus is not None:
+                    extra = {"feedback_tick": seen - 1 if fb is not None else -1}
+                    if fb is not None:
+                        extra.update(
+                            performed=int(fb.performed[i]),
+                            credited=int(fb.credited[i]),
+                            reward=int(fb.reward[i]),
+                        )
+                    log.write(
+                        records.robot_topic(i, "obs"),
+                        records.obs(seen, stimulus[i], **extra),
+                        log_time_ns=t_ns,
+                    )
+                if not cfg.oracle:
+                    log.write(
+                        records.robot_topic(i, "state"),
+                        records.state(seen, spec.state_name, before["state"][i]),
+                        log_time_ns=t_ns,
+                    )
+                lost = {} if counts[i] else {"lost": True}  # its choice did not arrive
+                log.write(
+                    records.robot_topic(i, "choice"),
+                    records.choice(seen, made[i], in_time=bool(counts[i]), **lost, **when),
+                    log_time_ns=t_ns,
+                )
 
         result = simulate(cfg, on_tick=on_tick)
         log.write(

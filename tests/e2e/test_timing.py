@@ -1,0 +1,112 @@
+"""Asynchrony as the project models it (environment.timing): commitments, staleness, and the lag
+model both backends share, through the real `swarm up` and its log."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from environment.faults import FaultModel
+from environment.timing import Timing
+from environment.world import WorldParams
+from orchestrator.analysis.conformance import trace_differences
+from orchestrator.analysis.runlog import COUNTED, read_run
+from orchestrator.config import RunConfig
+from tests.e2e.test_up import check_world, read_log
+
+pytestmark = pytest.mark.slow
+LOADS = (40, 60, 80)
+RUN_IDS = itertools.count()
+
+
+@settings(
+    max_examples=6,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(
+    lag=st.integers(0, 3),
+    act=st.integers(0, 2),
+    on_silence=st.sampled_from(["persist", "idle"]),
+    max_staleness=st.none() | st.integers(2, 6),
+    loss=st.sampled_from([0.0, 0.2]),
+    seed=st.integers(0, 10_000),
+    algorithm=st.sampled_from(["threshold", "automata"]),
+)
+def test_lockstep_with_lags_is_the_simulator(
+    swarm, tmp_path, lag, act, on_silence, max_staleness, loss, seed, algorithm
+):
+    """Tick for tick and choice for choice, whatever the lags, the loss and the seed."""
+    run_id = f"lag{next(RUN_IDS)}"
+    timing = Timing(lag, act, on_silence, max_staleness)
+    options = ["--obs-lag", str(lag), "--act-lag", str(act), "--on-silence", on_silence]
+    if max_staleness is not None:
+        options += ["--max-staleness", str(max_staleness)]
+    if loss:
+        options += ["--loss", str(loss)]
+    summary = swarm.up_json(
+        *("--robots", "6", "--lockstep", "--loads", ",".join(map(str, LOADS))),
+        *("--algorithm", algorithm, "--seed", str(seed), "--max-ticks", "400"),
+        *("--run-id", run_id, *options),
+    )
+    world = WorldParams(loads=LOADS, max_ticks=400)
+    cfg = RunConfig.of(algorithm, {"selection": "max"}, world=world, robots=6, seed=seed)
+    cfg = cfg.with_(timing=timing, faults=FaultModel(loss=loss))
+    path = tmp_path / "logs" / f"{run_id}.mcap"
+    assert trace_differences(path, cfg) == [], summary
+    log = read_log(path)
+    check_world(log, LOADS, 6)
+    _check_hist_against_choices(path, timing)
+
+
+def _check_hist_against_choices(path, timing: Timing) -> None:
+    """Each tick's staleness histogram in /world, recomputed from the counted choices alone:
+    a robot works at tick t on its newest counted choice that took effect by t (persist) or
+    at t (idle), aged t - the tick it was decided on, unless older than max_staleness."""
+    run = read_run(path)
+    for w in run.world:
+        t, ages = w["tick"], []
+        for rows in run.choices.values():
+            counted = [(c[3], c[0]) for c in rows if c[2] in COUNTED and c[3] <= t]
+            if not counted:
+                continue
+            effect, seen = max(counted, key=lambda c: (c[1], c[0]))
+            if timing.on_silence == "idle" and effect != t:
+                continue
+            if timing.max_staleness is not None and t - seen > timing.max_staleness:
+                continue
+            ages.append(t - seen)
+        values, counts = np.unique(ages, return_counts=True)
+        want = [[int(a), int(n)] for a, n in zip(values, counts, strict=True)]
+        assert w["staleness_hist"] == want, (t, w)
+        assert sum(n for _, n in w["staleness_hist"]) == len(ages) == sum(w["robots_on"])
+
+
+def test_a_round_trip_of_several_ticks_still_clears(swarm, tmp_path):
+    """60 ms each way (jitter 30) at 20 ms ticks: every choice arrives ticks late, and the
+    robots work on their commitments meanwhile, so the run clears near the optimum."""
+    summary = swarm.up_json(
+        *("--robots", "10", "--tick-ms", "20", "--delay-ms", "60,30", "--max-ticks", "600"),
+        *("--run-id", "slow", "--seed", "1"),
+    )
+    assert summary["cleared"] and summary["ratio"] < 1.5, summary
+    assert summary["choices_late"] > 0 and summary["delayed"] > 0
+    path = tmp_path / "logs" / "slow.mcap"
+    log = read_log(path)
+    check_world(log, (100, 200, 300, 400), 10)
+    # the work's staleness is what the delays imply: a choice decided on the observation of
+    # tick t was sent back at least 60 + 60 - 2 * 30 ms after it, i.e. it counts after t
+    run = read_run(path)
+    ages = [c[3] - c[0] for rows in run.choices.values() for c in rows if c[2] in COUNTED]
+    assert min(ages) >= 1 and np.mean(ages) >= 2, np.mean(ages)
+    hist = {}
+    for w in log["/world"]:
+        for age, n in w["staleness_hist"]:
+            hist[age] = hist.get(age, 0) + n
+    assert min(hist) >= 1 and sum(hist.values()) == sum(sum(w["robots_on"]) for w in log["/world"])
+    assert sum(w["persisted"] for w in log["/world"]) > 0  # worked on while the next was in flight
+    assert not swarm.leftovers()
