@@ -35,7 +35,7 @@ def doctor(
     """Check an endpoint: reachability, round-trip time, versions, the runs and robots there,
     and the usual failures (wrong address, port in use, firewall, wrong run id, version)."""
     from environment.bus import check_endpoint
-    from orchestrator.cli.options import check_run_id, parse_host_port
+    from orchestrator.cli.options import check_run_id, parse_host_port, pki_files
     from orchestrator.emulate.probe import probe
 
     if connect is None and listen is None:
@@ -49,15 +49,7 @@ def doctor(
         check_run_id(run_id)
     if listen is not None:
         parse_host_port(listen, "--listen")
-    tls = None
-    if pki_dir is not None:
-        from environment import pki
-        from environment.errors import PkiError
-
-        try:
-            tls = pki.files(pki_dir, "watcher")
-        except PkiError as err:
-            raise typer.BadParameter(str(err), param_hint="'--pki'") from None
+    tls = None if pki_dir is None else pki_files(pki_dir, ["watcher"])
     report = probe(connect, run_id, listen, tls)
     for finding in report.findings:
         mark = "ok " if finding.ok else "!! "

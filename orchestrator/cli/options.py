@@ -324,6 +324,25 @@ def check_run_id(run_id: str) -> str:
         raise typer.BadParameter(str(err), param_hint="'--run-id'") from None
 
 
+def pki_files(pki_dir: Path, names: list[str], connect: str | None = None):
+    """The TLS files of each of ``names`` in a run's PKI directory (those of the first are
+    returned); a usage error naming --pki if one is missing, or --connect if ``connect`` is
+    not a TLS endpoint (a secure run is reached over TLS only)."""
+    from environment import pki
+    from environment.errors import PkiError
+
+    try:
+        files = [pki.files(pki_dir, name) for name in names]
+    except PkiError as err:
+        raise typer.BadParameter(str(err), param_hint="'--pki'") from None
+    if connect is not None and not connect.startswith("tls/"):
+        raise typer.BadParameter(
+            f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
+            param_hint="'--connect'",
+        )
+    return files[0] if files else None
+
+
 def parse_host_port(text: str, option: str) -> tuple[str, int]:
     """``HOST:PORT`` (an IPv6 host in brackets) to (host, port); a usage error names ``option``."""
     match = _HOST_PORT.match(text)

@@ -7,12 +7,12 @@ import signal
 import socket
 import sys
 from enum import StrEnum
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from orchestrator.cli.options import check_run_id
+from environment.acl import robot_name
+from orchestrator.cli.options import check_run_id, pki_files
 from orchestrator.cli.up import LeaseOpt, PkiOpt
 
 
@@ -67,7 +67,7 @@ def robot(
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--ids'") from None
     if pki_dir is not None:
-        _check_robot_pki(pki_dir, robot_ids, connect)
+        pki_files(pki_dir, [robot_name(r) for r in robot_ids], connect)
     options = {"join_timeout_s": join_timeout_s, "give_up_s": give_up_s}
     options["restart"] = restart.value
     pki_path = None if pki_dir is None else str(pki_dir.resolve())
@@ -130,20 +130,3 @@ def _say_new(
 
 
 _GROWN: dict[str, tuple[int, float]] = {}
-
-
-def _check_robot_pki(pki_dir: Path, robot_ids: list[int], connect: str) -> None:
-    from environment import pki
-    from environment.acl import robot_name
-    from environment.errors import PkiError
-
-    try:
-        for robot_id in robot_ids:
-            pki.files(pki_dir, robot_name(robot_id))
-    except PkiError as err:
-        raise typer.BadParameter(str(err), param_hint="'--pki'") from None
-    if not connect.startswith("tls/"):
-        raise typer.BadParameter(
-            f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
-            param_hint="'--connect'",
-        )

@@ -49,20 +49,7 @@ def watch(
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--connect'") from None
     o.check_run_id(run_id)
-    tls = None
-    if pki_dir is not None:
-        from environment import pki
-        from environment.errors import PkiError
-
-        try:
-            tls = pki.files(pki_dir, "watcher")
-        except PkiError as err:
-            raise typer.BadParameter(str(err), param_hint="'--pki'") from None
-        if not connect.startswith("tls/"):
-            raise typer.BadParameter(
-                f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
-                param_hint="'--connect'",
-            )
+    tls = None if pki_dir is None else o.pki_files(pki_dir, ["watcher"], connect)
     serve = None if foxglove is None else o.parse_host_port(foxglove, "--foxglove")
     from rich.console import Console
 
