@@ -1,10 +1,11 @@
 """`python -m environment`: the environment process (the orchestrator starts it).
 
 Reads the run description (model config and emulation settings) from a JSON
-file, opens the hub, runs to the end and prints one ``SUMMARY {json}`` line.
-Exit codes: 0 done, 2 bad input, 3 the bus could not be set up, 4 robots did
-not join in time (the message lists the missing ids), 5 a robot cannot run the policy,
-130 interrupted.
+file, opens the hub, runs to the end and prints one ``SUMMARY {json}`` line (a
+standing swarm: one per run, as each ends). Exit codes: 0 done, 2 bad input, 3
+the bus could not be set up, 4 robots did not join in time (the message lists
+the missing ids) or a standing swarm lost one between two runs, 5 a robot cannot
+run the policy, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -20,9 +21,16 @@ from environment import bus, checkpoint, pki
 from environment import protocol as wire
 from environment.acl import run_policy
 from environment.emulation import Emulation
-from environment.errors import ConfigError, JoinTimeout, PkiError, RobotRefused
+from environment.errors import (
+    ConfigError,
+    JoinTimeout,
+    PkiError,
+    RobotRefused,
+    StandingSwarmError,
+)
 from environment.node import EnvironmentNode
 from environment.recorder import Recorder
+from environment.wires import Wires
 
 
 def _interrupt(signum, _frame):
@@ -45,6 +53,9 @@ def _end_with_parent(parent_pid: int) -> None:
         os.kill(os.getpid(), signal.SIGTERM)  # the parent died before we asked
 
 
+RESET_TIMEOUT_S = 10.0  # a standing swarm: how long every robot has to acknowledge a reset
+
+
 def main_loop(
     listen: list[str],
     run_id: str,
@@ -53,12 +64,19 @@ def main_loop(
     log_path: str,
     metadata: dict,
     resume: dict | None = None,
+    then: list[dict] = (),
+    on_summary=None,
 ) -> dict:
     """Open the hub, run the environment to the end, close everything; returns the summary.
 
     A secure run (``emu.pki_dir``) listens with mutual TLS, enforces the run's access
     control policy, and signs its log's digest with the environment's key. ``resume``: a
-    checkpoint (environment.checkpoint) to carry the run on from, in a new log segment."""
+    checkpoint (environment.checkpoint) to carry the run on from, in a new log segment.
+
+    ``then``: the further runs of a standing swarm (each ``{config, metadata, log}``), made
+    one after the other through the same robot processes, which are ``reset`` between two
+    runs; ``on_summary(summary)`` is told each run's summary as it ends (the last one is
+    also returned). An interrupted run ends the swarm."""
     tls = None if emu.pki_dir is None else pki.files(emu.pki_dir, "env")
     hub = bus.make_config(
         "router",
@@ -70,16 +88,31 @@ def main_loop(
     )
     bus.size_rx_runtime(int(config["robots"]))  # before the first session: docs/lan.md
     session = bus.open_session(hub)
+    runs = [{"config": config, "metadata": metadata, "log": log_path}, *then]
+    wires = Wires(session, run_id)
+    hellos: list = []
     try:
-        with Recorder(log_path, metadata=metadata) as recorder:
-            node = EnvironmentNode(
-                session, run_id, config, emu, recorder, signer=tls, resume=resume
-            )
-            try:
-                return node.run()
-            finally:
-                node.close()
+        for k, run in enumerate(runs):
+            last = k == len(runs) - 1
+            with Recorder(run["log"], metadata=run["metadata"]) as recorder:
+                node = EnvironmentNode(
+                    session, run_id, run["config"], emu, recorder, signer=tls,
+                    resume=resume if k == 0 else None, wires=wires,
+                )  # fmt: skip
+                try:
+                    node.take(hellos)
+                    summary = node.run(then="stop" if last else "reset")
+                finally:
+                    node.close()
+            if on_summary is not None:
+                on_summary(summary)
+            if last or summary.get("interrupted"):
+                return summary
+            seed = runs[k + 1]["config"]["seed"]
+            hellos = node.hand_over(f"run {k + 2} of {len(runs)}, seed {seed}", RESET_TIMEOUT_S)
+        return summary
     finally:
+        wires.close()
         session.close()
 
 
@@ -113,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         if resume is not None:
             n_tasks = len(spec["config"]["world"]["loads"])
             resume = checkpoint.validate(resume, n_tasks, int(spec["config"]["robots"]))
+        then = spec.get("then") or []
         summary = main_loop(
             args.listen,
             args.run_id,
@@ -121,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
             args.log,
             spec.get("metadata", {}),
             resume,
+            then,
+            on_summary=print_summary if then else None,
         )
     except PkiError as err:
         print(f"environment: {err}", file=sys.stderr)
@@ -131,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     except bus.BusError as err:
         print(f"environment: {err}", file=sys.stderr)
         return 3
+    except StandingSwarmError as err:
+        print(f"environment: {err}", file=sys.stderr)
+        return 4
     except RobotRefused as err:
         print(f"environment: {err}", file=sys.stderr)
         return 5
@@ -140,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("environment: interrupted; the log is closed and readable", file=sys.stderr)
         return 130
-    print_summary(summary)
+    if not then:
+        print_summary(summary)
     return 130 if summary.get("interrupted") else 0
 
 

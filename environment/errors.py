@@ -28,3 +28,8 @@ class RobotRefused(EnvironmentError_):
 class JoinTimeout(EnvironmentError_):
     """Not every robot joined within the join timeout; the message lists the missing ids.
     (Not TimeoutError: that is an OSError, which means a bad run description here.)"""
+
+
+class StandingSwarmError(EnvironmentError_):
+    """A standing swarm (several runs through the same robot processes) cannot go on: a
+    robot died or left between two runs. The runs already made are complete in their logs."""

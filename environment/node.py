@@ -16,17 +16,15 @@ import signal
 import time
 
 import numpy as np
-import zenoh
 
 from environment import bus, checkpoint, feedback, records, streams, world
 from environment import protocol as wire
 from environment.admission import Admission
-from environment.alarm import Alarm
 from environment.commitments import Commitments
 from environment.counters import Counters
 from environment.door import Door
 from environment.emulation import Emulation
-from environment.errors import JoinTimeout
+from environment.errors import JoinTimeout, StandingSwarmError
 from environment.faults import FaultModel
 from environment.hub_faults import FaultDuties
 from environment.injection import Injection
@@ -35,7 +33,7 @@ from environment.membership import Membership, id_ranges
 from environment.recorder import Recorder
 from environment.streams import Purpose
 from environment.timing import Timing
-from environment.tokens import Tokens
+from environment.wires import Wires
 from environment.world import WorldParams
 
 TOKEN_GRACE_S = 1.0  # how long a hello may wait for its robot's liveliness token
@@ -52,6 +50,7 @@ class EnvironmentNode(Admission, FaultDuties):
         recorder: Recorder,
         signer=None,
         resume: dict | None = None,
+        wires: Wires | None = None,
     ):
         self.session, self.run_id, self.config, self.emu = session, run_id, config, emu
         self.signer = signer  # a secure run: the environment's credentials sign the log
@@ -69,6 +68,10 @@ class EnvironmentNode(Admission, FaultDuties):
         tasks, robots = np.arange(self.n_tasks), np.arange(self.expected)[:, None]
         self.noise_keys = streams.stream_key(self.seed, 0, Purpose.NOISE, robot=robots, task=tasks)
         self.membership = Membership(self.expected, wire.software_version())
+        # the session's entities: this run's own, or a standing swarm's (environment.wires)
+        self.owns_wires = wires is None
+        self.wires = wires = Wires(session, run_id) if wires is None else wires
+        self.membership.tokens = wires.alive  # tokens seen alive before this run count too
         self.feedback: dict[int, feedback.Feedback] = {}  # id -> (tick, credited, reward, perf.)
         self.timing = Timing.from_dict(config.get("timing") or {})
         self.sent = feedback.SentObservations(depth=self.timing.obs_lag + feedback.DEPTH)
@@ -80,18 +83,13 @@ class EnvironmentNode(Admission, FaultDuties):
         self.lost_choices: set[tuple[int, int]] = set()  # (robot, tick) logged lost
         self.decided: dict[int, tuple[int, int]] = {}  # robot -> (tick, task) of its last choice
         self.tick = -1
+        self.last_tick_ns: int | None = None  # when the last tick closed
         self.commits = Commitments(self.timing)  # the task each robot works on
         self.events: list = []  # (robot, choice, status, counted tick) of the open tick
-        self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
-        self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
-        self.alarm = Alarm(session, self.wake_key)
+        self.inbox, self.wake_key, self.alarm = wires.inbox, wires.wake_key, wires.alarm
         self.journal = Journal(session, run_id, recorder, self.state_name, self.n_tasks)
         self.robots_on = [0] * self.n_tasks
-        self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
-        self.version_token = session.liveliness().declare_token(wire.version_key(run_id))
-        self.tokens = Tokens(session, run_id, self.alarm.poke)
-        self.pub_world = bus.declare_hub_publisher(session, wire.topic_key(run_id, "world"))
-        self.obs_pubs: dict[int, zenoh.Publisher] = {}
+        self.tokens, self.pub_world, self.obs_pubs = wires.tokens, wires.pub_world, wires.obs_pubs
         self.acked: dict[int, tuple[int, list]] = {}  # id -> (tick, state) of its last counted
         self.checkpoint_at = time.monotonic()
         self.waiting_for = list(range(self.expected))  # who must be in before the first tick
@@ -311,8 +309,12 @@ class EnvironmentNode(Admission, FaultDuties):
             self.journal.fault(tick, "rejected", sender, detail)
         self.journal.flush()
 
-    def run(self) -> dict:
-        """Wait for the robots, tick until cleared, ``max_ticks`` or an interrupt; the summary."""
+    def run(self, then: str = "stop") -> dict:
+        """Wait for the robots, tick until cleared, ``max_ticks`` or an interrupt; the summary.
+
+        ``then``: what the robots are told at the end, ``stop`` (leave) or, in a standing
+        swarm with runs to come, nothing yet (``reset``: :meth:`hand_over` resets them);
+        an interrupted run always stops them."""
         started = time.perf_counter()
         first_tick_ns = None
         cleared = interrupted = False
@@ -321,6 +323,7 @@ class EnvironmentNode(Admission, FaultDuties):
             started, first_tick_ns = time.perf_counter(), time.time_ns()
             while self.tick + 1 < self.world.max_ticks and not cleared:
                 cleared = self.step()
+            self.last_tick_ns = time.time_ns()
         except KeyboardInterrupt:
             interrupted = True  # Ctrl-C or SIGTERM: end the run here, keep the log whole
         finally:
@@ -332,7 +335,8 @@ class EnvironmentNode(Admission, FaultDuties):
             self._flush_log(final=True)
             self.journal.recorder.add_metadata("robots", self.membership.record())
             self.journal.seal(summary, self.signer)
-            self.stop_robots(started=first_tick_ns is not None)
+            if then == "stop" or interrupted or first_tick_ns is None:
+                self.stop_robots(started=first_tick_ns is not None)
             # with the config, so a watcher from anywhere can put the oracle beside the makespan
             log = self.journal.recorder.path
             self.status("done", force=True, summary=summary, config=self.config, log=log)
@@ -348,6 +352,7 @@ class EnvironmentNode(Admission, FaultDuties):
             "wall_s": wall_s,
             "ticks_per_s": ticks / wall_s if wall_s > 0 else None,
             "first_tick_ns": first_tick_ns,
+            "last_tick_ns": self.last_tick_ns,
             "alive": len(self.membership),
             "loads": self.loads.tolist(),
             **self.counters.totals(),
@@ -360,16 +365,54 @@ class EnvironmentNode(Admission, FaultDuties):
         for robot in sorted(set(self.membership.members) | set(self.obs_pubs)):
             self._send(robot, "control", wire.Control(robot, command, reason))
 
-    def close(self) -> None:
-        bus.close_all(
-            (
-                self.alarm,
-                self.inbox,
-                self.tokens,
-                self.token,
-                self.version_token,
-                self.pub_world,
-                self.journal,
-                *self.obs_pubs.values(),
+    def hand_over(self, reason: str, timeout_s: float) -> list:
+        """Between two runs of a standing swarm: tell every member to ``reset`` and wait for
+        each one's acknowledgement, the hello it says as a robot new to the next run.
+
+        Returns those hellos, for the next run's node to admit. Whatever else comes before
+        them (a choice that was still on its way when the run ended) belongs to no run and
+        is dropped. StandingSwarmError when a member dies, or does not answer in time."""
+        members = sorted(self.membership.members)
+        gone = [r for r in range(self.expected) if r not in self.membership]
+        if gone:  # every run of a standing swarm is the run a fresh swarm would make
+            raise StandingSwarmError(
+                f"robots {id_ranges(gone)} left during the run that just ended; a standing "
+                "swarm goes on only with all its robots (the runs made are complete in their "
+                "logs; make the rest with a fresh 'swarm up')"
             )
-        )
+        for robot in members:
+            self._send(robot, "control", wire.Control(robot, "reset", reason))
+        hellos: dict[int, object] = {}
+        deadline = time.monotonic() + timeout_s
+        self.alarm.set(deadline)
+        while missing := [r for r in members if r not in hellos]:
+            for robot, alive in self.tokens.poll():
+                self.membership.token(robot, alive)
+                if not alive and robot in missing:
+                    raise StandingSwarmError(
+                        f"robot {robot} died between two runs (its liveliness token went); the "
+                        "runs already made are complete in their logs, the rest were not made"
+                    )
+            if time.monotonic() >= deadline:
+                raise StandingSwarmError(
+                    f"robots {id_ranges(missing)} did not acknowledge the reset within "
+                    f"{timeout_s:g} s; the runs already made are complete in their logs"
+                )
+            for sample in bus.drain(self.inbox, None):  # woken by a message or by the alarm
+                try:
+                    robot, kind = wire.parse_robot_key(str(sample.key_expr))
+                except wire.ProtocolError:
+                    continue
+                if kind == "hello" and robot in members:
+                    hellos[robot] = sample
+        return list(hellos.values())
+
+    def take(self, samples: list) -> None:
+        """Messages received before this node was made (a standing swarm's hellos)."""
+        for sample in samples:
+            self._handle(sample)
+
+    def close(self) -> None:
+        bus.close_all((self.journal,))
+        if self.owns_wires:
+            self.wires.close()

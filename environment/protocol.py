@@ -96,7 +96,7 @@ class Message:
 
 
 RESTARTS = ("keep", "fresh")
-COMMANDS = ("stop", "rejoin", "abort")
+COMMANDS = ("stop", "rejoin", "abort", "reset")
 
 # --- robot to environment -------------------------------------------------------------------
 
@@ -249,7 +249,9 @@ class Kill(Message):
 @dataclass(frozen=True)
 class Control(Message):
     """To one robot: ``stop`` ends its run (normally), ``abort`` too (the run never started);
-    ``rejoin``: the environment lost it (a cut link) and asks it to say hello again."""
+    ``rejoin``: the environment lost it (a cut link) and asks it to say hello again;
+    ``reset``: a standing swarm's run ended and another follows (the reason names it): the
+    robot forgets the run and says hello as a new robot, its acknowledgement."""
 
     kind: ClassVar[str] = "control"
     SCHEMA: ClassVar = {"robot": ROBOT, "command": Text(COMMANDS), "reason": Text()}

@@ -7,7 +7,7 @@ thirty of them start fast on two cores.
 
 Lifecycle: declare a liveliness token, say hello until welcomed (the welcome
 carries the run's configuration) or refused, then answer observations until
-told to stop, killed (an injected crash), or the environment has been gone
+told to stop (or to ``reset``: a standing swarm's next run, joined as a new robot), killed (an injected crash), or the environment has been gone
 longer than ``give_up_s``. When the environment comes back after losing it (a
 cut link), or asks it to, the robot says hello again (a *rejoin*), keeping its
 policy state or starting fresh (``restart``). Exit codes: ``robot.link``.
@@ -67,16 +67,10 @@ class RobotNode:
         self.session, self.connect, self.restart = session, connect, restart
         # a crash restart (the fault schedule's K@T+D): where it keeps its state, and whether
         # this process is that restart
-        self.state_dir, self.restore, self.kept = state_dir, restore, None
-        self.join_deadline = time.monotonic() + join_timeout_s
+        self.state_dir, self.restore = state_dir, restore
         self.join_timeout_s = join_timeout_s
-        self.rejoining = False  # lost and back: saying hello again until welcomed
-        self.next_hello = 0.0
-        self.nonce = secrets.randbits(63)  # this process's incarnation, in every message it sends
-        self.limits = wire.Limits()  # the task count is known once welcomed
-        self.heard_tick = -1  # the newest tick the environment is known to have opened
-        self.max_gap = 1  # how far past it an observation may be (its schedule's silences)
         self._warned_at, self._unsaid = -math.inf, 0
+        self._forget()
         self.inbox = bus.declare_fifo_subscriber(session, wire.to_robot_key(run_id, robot, "*"))
         key = lambda kind: wire.robot_key(run_id, robot, kind)  # noqa: E731
         self.pub_hello = bus.declare_reliable_publisher(session, key("hello"))
@@ -84,14 +78,27 @@ class RobotNode:
         self.pub_report = bus.declare_reliable_publisher(session, key("report"))
         self.token = session.liveliness().declare_token(wire.alive_key(run_id, robot))
         self.link = EnvLink(session, run_id, wire.to_robot_key(run_id, robot, "wake"), give_up_s)
-        self.spec: PolicySpec | None = None
-        self.params = None  # the policy's parameters, once welcomed
         self.refused: str | None = None  # why this robot cannot run the run's policy
-        self.held = Held()  # messages delayed by injection, until due
-        self.last_tick = -1
-        self.last_feedback_tick = -1
         self.stopped = False
         self.aborted: str | None = None  # why the run ended before it started (an abort)
+        self.runs = 0  # runs this process took part in (a standing swarm resets it between)
+
+    def _forget(self) -> None:
+        """The state of a robot that has not joined a run yet: at start, and after a reset."""
+        self.kept = None
+        self.join_deadline = time.monotonic() + self.join_timeout_s
+        self.rejoining = False  # lost and back: saying hello again until welcomed
+        self.resetting = False  # a standing swarm's run ended: join the next one
+        self.next_hello = 0.0
+        self.nonce = secrets.randbits(63)  # this incarnation, in every message it sends
+        self.limits = wire.Limits()  # the task count is known once welcomed
+        self.heard_tick = -1  # the newest tick the environment is known to have opened
+        self.max_gap = 1  # how far past it an observation may be (its schedule's silences)
+        self.spec: PolicySpec | None = None
+        self.params = None  # the policy's parameters, once welcomed
+        self.held = Held()  # messages delayed by injection, until due (a reset drops them)
+        self.last_tick = -1
+        self.last_feedback_tick = -1
 
     def _warn(self, text: str) -> None:
         """One line on stderr, at most one a second: a flood of bad messages is one count."""
@@ -184,12 +191,19 @@ class RobotNode:
         self.stopped = True
 
     def run(self) -> None:
-        self.join()
-        while not self.stopped:
-            for sample in bus.drain(self.inbox, self._wait_s()):
-                self._dispatch(sample)
-            self._release_due()
-            self._keep_in_touch()
+        """Join, serve the run until told to stop; a ``reset`` (a standing swarm's next run)
+        forgets this run and joins the next, as a robot new to it."""
+        while True:
+            self.join()
+            self.runs += 1
+            while not (self.stopped or self.resetting):
+                for sample in bus.drain(self.inbox, self._wait_s()):
+                    self._dispatch(sample)
+                self._release_due()
+                self._keep_in_touch()
+            if self.stopped:
+                return
+            self._forget()
 
     def _keep_in_touch(self) -> None:
         """Leave once the environment has been gone too long; say hello again once it is back."""
@@ -248,6 +262,8 @@ class RobotNode:
             self.aborted = msg.reason if msg.command == "abort" else None
         elif isinstance(msg, wire.Control) and msg.command == "rejoin" and self.spec is not None:
             self.rejoining = True  # the environment lost this robot: say hello again
+        elif isinstance(msg, wire.Control) and msg.command == "reset" and self.spec is not None:
+            self.resetting = True  # the run ended, another follows: stop at once, join it
 
     def _rewelcome(self, msg: wire.Welcome) -> None:
         """Admitted again after a rejoin: counted from the environment's next tick, with the

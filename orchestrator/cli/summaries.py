@@ -103,6 +103,47 @@ def print_up_summary(s: dict, title: str | None = None) -> None:
         console.print(f"log: {s['log']}")
 
 
+def print_standing_summary(summaries: list[dict], runs: int) -> None:
+    """A standing swarm's runs, one row each."""
+    console = Console()
+    first = summaries[0]
+    console.print(
+        f"[bold]swarm up: a standing swarm of {runs} runs, run id {first.get('run_id')}[/bold]"
+    )
+    table = Table(show_header=True, header_style="bold")
+    for name in ("run", "seed", "result", "makespan", "ratio", "ticks/s", "gap (s)", "log"):
+        table.add_column(name, justify="left" if name in ("result", "log") else "right")
+    for k, s in enumerate(summaries):
+        if s.get("error"):
+            table.add_row(str(k), _fmt(s.get("seed")), f"[red]{s['error']}[/red]", *["-"] * 5)
+            continue
+        result = (
+            "cleared"
+            if s.get("cleared")
+            else ("interrupted" if s.get("interrupted") else "not cleared")
+        )
+        gap = s.get("startup_s") if k == 0 else s.get("between_runs_s")
+        table.add_row(
+            str(k), _fmt(s.get("seed")), result, _fmt(s.get("makespan")), _fmt(s.get("ratio"), 3),
+            _fmt(s.get("ticks_per_s"), 1), _fmt(gap, 3), str(s.get("log", "-")),
+        )  # fmt: skip
+    console.print(table)
+    console.print(
+        "gap: launch to the first tick for run 0; the last tick of the run before to the first of this one after"
+    )
+    if len(summaries) < runs:
+        console.print(f"[yellow]{len(summaries)} of {runs} runs made[/yellow]")
+
+
+def finish_standing(summaries: list[dict], runs: int, json_out: bool) -> None:
+    """Print a standing swarm's summaries; exit as its last run went (see finish_up)."""
+    if json_out:
+        print(json.dumps({"runs": summaries}))
+    else:
+        print_standing_summary(summaries, runs)
+    _exit_as(summaries[-1])
+
+
 def finish_up(summary: dict, json_out: bool) -> None:
     """Print a run's summary; exit as the run went (130 interrupted, else the environment's
     own code: 3 no bus, 4 robots did not join, 5 a robot cannot run the policy)."""
@@ -110,6 +151,10 @@ def finish_up(summary: dict, json_out: bool) -> None:
         print(json.dumps(summary))
     else:
         print_up_summary(summary)
+    _exit_as(summary)
+
+
+def _exit_as(summary: dict) -> None:
     if summary.get("interrupted"):
         raise typer.Exit(130)
     if summary.get("error"):

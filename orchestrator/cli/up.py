@@ -64,6 +64,15 @@ def up(
     arrivals: o.ArrivalsOpt = None,
     arrival_decay: o.DecayOpt = 1.0,
     seed: o.SeedOpt = 0,
+    runs: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            max=100_000,
+            help="A standing swarm: R runs (seeds seed, seed+1, ...) through the same robot "
+            "processes, reset between two runs; each run has its own log, <run-id>-r<k>.mcap.",
+        ),
+    ] = 1,
     max_ticks: o.MaxTicksOpt = 10_000,
     sigma: o.SigmaOpt = None,
     theta_min: o.ThetaMinOpt = None,
@@ -202,31 +211,42 @@ def up(
             param_hint="'--spawn'",
         )
     _check_security(pki_dir, spawn, host)  # the certificates of the robots started here
+    if runs > 1 and getattr(model, "crashes", ()):
+        raise typer.BadParameter(
+            "a standing swarm cannot bring crashed robot processes back for the next run; "
+            "run a crash schedule as one run per 'swarm up' (leave out --runs)",
+            param_hint="'--runs'",
+        )
     log_dir.mkdir(parents=True, exist_ok=True)
-    log_path = log_dir / f"{run_id}.mcap"
-    if log_path.exists():
-        raise typer.BadParameter(log_exists(log_dir, run_id), param_hint="'--run-id'")
+    names = [run_id] if runs == 1 else [f"{run_id}-r{k}" for k in range(runs)]
+    log_paths = [log_dir / f"{name}.mcap" for name in names]
+    for name, log_path in zip(names, log_paths, strict=True):
+        if log_path.exists():
+            raise typer.BadParameter(log_exists(log_dir, name), param_hint="'--run-id'")
     from orchestrator.emulate.foxglove import FoxgloveError
-    from orchestrator.emulate.run import run_emulation
+    from orchestrator.emulate.run import run_standing
 
     try:
-        summary = run_emulation(
-            cfg,
+        summaries = run_standing(
+            [cfg.with_(seed=seed + k) for k in range(runs)],
             emu,
             run_id=run_id,
             host=host,
             port=port,
             spawn=spawn,
-            log_path=log_path,
+            log_paths=log_paths,
             live=not quiet and not json_out,
             foxglove=serve,
             scenario=scenario,
         )
     except FoxgloveError as err:
         raise typer.BadParameter(str(err), param_hint="'--foxglove'") from None
-    from orchestrator.cli.summaries import finish_up
+    from orchestrator.cli.summaries import finish_standing, finish_up
 
-    finish_up(summary, json_out)
+    if runs == 1:
+        finish_up(summaries[0], json_out)
+    else:
+        finish_standing(summaries, runs, json_out)
 
 
 def log_exists(log_dir: Path, run_id: str) -> str:

@@ -190,12 +190,18 @@ class EnvironmentProcess:
         return self.proc.returncode
 
     def summary(self) -> dict | None:
+        """The last run's summary (None: it printed none)."""
+        every = self.summaries()
+        return every[-1] if every else None
+
+    def summaries(self) -> list[dict]:
+        """Every run's summary, in order (a standing swarm prints one per run)."""
         import json
 
-        for line in reversed(self.stdout.splitlines()):
-            if line.startswith("SUMMARY "):
-                return json.loads(line[len("SUMMARY ") :])
-        return None
+        prefix = "SUMMARY "
+        return [
+            json.loads(x[len(prefix) :]) for x in self.stdout.splitlines() if x.startswith(prefix)
+        ]
 
 
 def send_signal(pid: int, sig: int) -> None:

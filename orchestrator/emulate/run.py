@@ -23,50 +23,75 @@ from orchestrator.emulate.launch import EnvironmentProcess, RobotFleet, send_sig
 from orchestrator.provenance import versions
 
 
-def run_emulation(
-    cfg: RunConfig,
+def run_emulation(cfg: RunConfig, emu: Emulation, *, log_path: Path, **kwargs) -> dict:
+    """One run (see :func:`run_standing`); its summary."""
+    return run_standing([cfg], emu, log_paths=[log_path], **kwargs)[0]
+
+
+def run_standing(
+    cfgs: list[RunConfig],
     emu: Emulation,
     *,
     run_id: str,
     host: str,
     port: int,
     spawn: int,
-    log_path: Path,
+    log_paths: list[Path],
     live: bool,
     foxglove: tuple[str, int] | None = None,
     scenario: dict | None = None,
     say=lambda text: print(text, file=sys.stderr, flush=True),
     resume: dict | None = None,
     segment: dict | None = None,
-) -> dict:
+) -> list[dict]:
     """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary; with
     ``foxglove`` (host, port), serve it live over the Foxglove WebSocket protocol too.
+
+    Several ``cfgs`` (each with its log in ``log_paths``) make a *standing swarm*: the
+    same robot processes run them one after the other, reset between two runs; each run's
+    log is the one a fresh swarm would write for that configuration. Returns the summary
+    of every run made (an interrupt or a lost robot ends the swarm early: the last summary
+    then says why).
 
     ``resume``: a checkpoint to carry an earlier run on from (environment.checkpoint), and
     ``segment`` the metadata saying which segment of that run this log is."""
     started_ns = time.time_ns()
+    cfg, log_path = cfgs[0], log_paths[0]
     if port == 0:
         port = bus.free_tcp_port() if host in ("127.0.0.1", "localhost") else 7447
     proto = "tcp" if emu.pki_dir is None else "tls"
     listen = bus.endpoint(host, port, proto)
     connect = bus.endpoint("127.0.0.1" if host in ("0.0.0.0", "localhost") else host, port, proto)
-    config = cfg.to_dict()
-    metadata = {
-        "config": config,
+
+    def metadata(cfg: RunConfig, k: int) -> dict:
+        return {
+            "config": cfg.to_dict(),
+            "emulation": emu.to_dict(),
+            "run_id": run_id,
+            "seed": cfg.seed,
+            "versions": versions(),
+            "host": socket.gethostname(),
+            "listen": listen,
+            "mode": "lockstep" if emu.lockstep else "async",
+            "source": "emulator",
+            "started_ns": started_ns,
+            "spawn": spawn,
+            **({"scenario": scenario} if scenario else {}),  # a --faults file, as it was
+            **({"standing": {"run": k, "runs": len(cfgs)}} if len(cfgs) > 1 else {}),
+            **(segment or {}),
+        }
+
+    spec = {
+        "config": cfg.to_dict(),
         "emulation": emu.to_dict(),
-        "run_id": run_id,
-        "seed": cfg.seed,
-        "versions": versions(),
-        "host": socket.gethostname(),
-        "listen": listen,
-        "mode": "lockstep" if emu.lockstep else "async",
-        "source": "emulator",
-        "started_ns": started_ns,
-        "spawn": spawn,
-        **({"scenario": scenario} if scenario else {}),  # a --faults file, as it was
-        **(segment or {}),
+        "metadata": metadata(cfg, 0),
+        "resume": resume,
+        "then": [
+            {"config": c.to_dict(), "metadata": metadata(c, k), "log": str(p)}
+            for k, (c, p) in enumerate(zip(cfgs, log_paths, strict=True))
+            if k > 0
+        ],
     }
-    spec = {"config": config, "emulation": emu.to_dict(), "metadata": metadata, "resume": resume}
     bridge = None
     if foxglove is not None:  # before any process: a port in use then costs nothing
         from orchestrator.emulate.foxglove import FoxgloveBridge
@@ -109,15 +134,23 @@ def run_emulation(
         code = env.finish(timeout_s=30.0)
         fleet.stop()
         os.unlink(f.name)
-    summary = env.summary() or {"error": f"the environment exited with code {code} and no summary"}
-    summary["interrupted"] = interrupted or bool(summary.get("interrupted"))
-    summary["environment_exit_code"] = code
-    summary["log"] = str(log_path)
-    summary["startup_s"] = (
-        (summary["first_tick_ns"] - started_ns) / 1e9 if summary.get("first_tick_ns") else None
-    )
-    summary.update(optimum_of(cfg, summary))
-    return summary
+    summaries = env.summaries()
+    if len(summaries) < len(cfgs) and (code != 0 or not summaries):
+        summaries.append({"error": f"the environment exited with code {code} and no summary"})
+    for k, summary in enumerate(summaries):
+        last = k == len(summaries) - 1
+        summary["interrupted"] = (interrupted and last) or bool(summary.get("interrupted"))
+        summary["environment_exit_code"] = code if last else 0
+        summary["log"] = str(log_paths[k])
+        summary["seed"] = cfgs[k].seed
+        begun = started_ns if k == 0 else summaries[k - 1].get("last_tick_ns")
+        summary["startup_s" if k == 0 else "between_runs_s"] = (
+            (summary["first_tick_ns"] - begun) / 1e9
+            if summary.get("first_tick_ns") and begun
+            else None
+        )
+        summary.update(optimum_of(cfgs[k], summary))
+    return summaries
 
 
 LAST_STATUS_S = 2.0  # how long the environment's last messages may trail its exit
