@@ -30,6 +30,7 @@ from environment.errors import (
 )
 from environment.node import EnvironmentNode
 from environment.recorder import Recorder
+from environment.standing import hand_over
 from environment.wires import Wires
 
 
@@ -109,7 +110,7 @@ def main_loop(
             if last or summary.get("interrupted"):
                 return summary
             seed = runs[k + 1]["config"]["seed"]
-            hellos = node.hand_over(f"run {k + 2} of {len(runs)}, seed {seed}", RESET_TIMEOUT_S)
+            hellos = hand_over(node, f"run {k + 2} of {len(runs)}, seed {seed}", RESET_TIMEOUT_S)
         return summary
     finally:
         wires.close()

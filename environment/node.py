@@ -24,7 +24,7 @@ from environment.commitments import Commitments
 from environment.counters import Counters
 from environment.door import Door
 from environment.emulation import Emulation
-from environment.errors import JoinTimeout, StandingSwarmError
+from environment.errors import JoinTimeout
 from environment.faults import FaultModel
 from environment.hub_faults import FaultDuties
 from environment.injection import Injection
@@ -364,48 +364,6 @@ class EnvironmentNode(Admission, FaultDuties):
         command, reason = ("stop", "run finished") if started else ("abort", NOT_STARTED)
         for robot in sorted(set(self.membership.members) | set(self.obs_pubs)):
             self._send(robot, "control", wire.Control(robot, command, reason))
-
-    def hand_over(self, reason: str, timeout_s: float) -> list:
-        """Between two runs of a standing swarm: tell every member to ``reset`` and wait for
-        each one's acknowledgement, the hello it says as a robot new to the next run.
-
-        Returns those hellos, for the next run's node to admit. Whatever else comes before
-        them (a choice that was still on its way when the run ended) belongs to no run and
-        is dropped. StandingSwarmError when a member dies, or does not answer in time."""
-        members = sorted(self.membership.members)
-        gone = [r for r in range(self.expected) if r not in self.membership]
-        if gone:  # every run of a standing swarm is the run a fresh swarm would make
-            raise StandingSwarmError(
-                f"robots {id_ranges(gone)} left during the run that just ended; a standing "
-                "swarm goes on only with all its robots (the runs made are complete in their "
-                "logs; make the rest with a fresh 'swarm up')"
-            )
-        for robot in members:
-            self._send(robot, "control", wire.Control(robot, "reset", reason))
-        hellos: dict[int, object] = {}
-        deadline = time.monotonic() + timeout_s
-        self.alarm.set(deadline)
-        while missing := [r for r in members if r not in hellos]:
-            for robot, alive in self.tokens.poll():
-                self.membership.token(robot, alive)
-                if not alive and robot in missing:
-                    raise StandingSwarmError(
-                        f"robot {robot} died between two runs (its liveliness token went); the "
-                        "runs already made are complete in their logs, the rest were not made"
-                    )
-            if time.monotonic() >= deadline:
-                raise StandingSwarmError(
-                    f"robots {id_ranges(missing)} did not acknowledge the reset within "
-                    f"{timeout_s:g} s; the runs already made are complete in their logs"
-                )
-            for sample in bus.drain(self.inbox, None):  # woken by a message or by the alarm
-                try:
-                    robot, kind = wire.parse_robot_key(str(sample.key_expr))
-                except wire.ProtocolError:
-                    continue
-                if kind == "hello" and robot in members:
-                    hellos[robot] = sample
-        return list(hellos.values())
 
     def take(self, samples: list) -> None:
         """Messages received before this node was made (a standing swarm's hellos)."""
