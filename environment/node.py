@@ -83,6 +83,7 @@ class EnvironmentNode(Admission, FaultDuties):
         self.lost_choices: set[tuple[int, int]] = set()  # (robot, tick) logged lost
         self.decided: dict[int, tuple[int, int]] = {}  # robot -> (tick, task) of its last choice
         self.tick = -1
+        self.unlinger_due = False  # robots joined whose links still linger (Admission._unlinger)
         self.last_tick_ns: int | None = None  # when the last tick closed
         self.commits = Commitments(self.timing)  # the task each robot works on
         self.events: list = []  # (robot, choice, status, counted tick) of the open tick
@@ -202,6 +203,7 @@ class EnvironmentNode(Admission, FaultDuties):
             for sample in self.inbox.take_queued([]):  # polled: see environment.alarm
                 self._handle(sample)
             self._poll_liveliness()
+            self._unlinger()
             self._flush_log()
             self.status("waiting")
             time.sleep(0.01)
@@ -216,6 +218,7 @@ class EnvironmentNode(Admission, FaultDuties):
         for sample in self.inbox.take_queued([]):  # hellos and stragglers since the last tick
             self._handle(sample)
         self._poll_liveliness()
+        self._unlinger()
         self._crash_and_restart(tick)
         self.lost_choices = {k for k in self.lost_choices if k[1] >= tick - 1}
         arrived = world.arrivals(self.world, self.arrival_key, tick)
@@ -369,6 +372,7 @@ class EnvironmentNode(Admission, FaultDuties):
         """Messages received before this node was made (a standing swarm's hellos)."""
         for sample in samples:
             self._handle(sample)
+        self._unlinger()
 
     def close(self) -> None:
         bus.close_all((self.journal,))
