@@ -11,12 +11,14 @@ ask (stop message or SIGINT), wait, SIGKILL. Nothing is left behind.
 from __future__ import annotations
 
 import contextlib
+import json
 import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterable
 
@@ -169,9 +171,17 @@ class EnvironmentProcess:
             "--parent-pid",
             str(os.getpid()),
         ]
-        # stdout carries only the final SUMMARY line; errors go straight to the user's stderr
+        # stdout carries only SUMMARY lines (one per run); errors go straight to the user's
+        # stderr. Read as it comes, so a standing swarm's runs can be followed as they end.
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-        self.stdout = ""
+        self.lines: list[str] = []
+        self._taken = 0
+        self._reader = threading.Thread(target=self._read, name="environment-stdout", daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
 
     def poll(self) -> int | None:
         return self.proc.poll()
@@ -182,11 +192,12 @@ class EnvironmentProcess:
             if sig is not None and self.proc.poll() is None:
                 send_signal(self.proc.pid, sig)
             try:
-                out, _ = self.proc.communicate(timeout=wait_s)
-                self.stdout += out or ""
+                self.proc.wait(timeout=wait_s)
                 break
             except subprocess.TimeoutExpired:
                 continue
+        self._reader.join(5.0)
+        self.proc.stdout.close()
         return self.proc.returncode
 
     def summary(self) -> dict | None:
@@ -195,13 +206,15 @@ class EnvironmentProcess:
         return every[-1] if every else None
 
     def summaries(self) -> list[dict]:
-        """Every run's summary, in order (a standing swarm prints one per run)."""
-        import json
-
+        """Every run's summary so far, in order (a standing swarm prints one per run)."""
         prefix = "SUMMARY "
-        return [
-            json.loads(x[len(prefix) :]) for x in self.stdout.splitlines() if x.startswith(prefix)
-        ]
+        return [json.loads(x[len(prefix) :]) for x in list(self.lines) if x.startswith(prefix)]
+
+    def new_summaries(self) -> list[dict]:
+        """The summaries printed since the last call."""
+        every = self.summaries()
+        new, self._taken = every[self._taken :], len(every)
+        return new
 
 
 def send_signal(pid: int, sig: int) -> None:

@@ -43,6 +43,7 @@ def run_standing(
     say=lambda text: print(text, file=sys.stderr, flush=True),
     resume: dict | None = None,
     segment: dict | None = None,
+    on_run=None,
 ) -> list[dict]:
     """Run to the end (cleared, --max-ticks, or Ctrl-C) and return the summary; with
     ``foxglove`` (host, port), serve it live over the Foxglove WebSocket protocol too.
@@ -53,8 +54,9 @@ def run_standing(
     of every run made (an interrupt or a lost robot ends the swarm early: the last summary
     then says why).
 
-    ``resume``: a checkpoint to carry an earlier run on from (environment.checkpoint), and
-    ``segment`` the metadata saying which segment of that run this log is."""
+    ``on_run(summary)`` is told each run's (raw) summary as it ends. ``resume``: a
+    checkpoint to carry an earlier run on from (environment.checkpoint), and ``segment``
+    the metadata saying which segment of that run this log is."""
     started_ns = time.time_ns()
     cfg, log_path = cfgs[0], log_paths[0]
     if port == 0:
@@ -117,7 +119,7 @@ def run_standing(
             tls=None if emu.pki_dir is None else pki.files(emu.pki_dir, "watcher"),
         )
         watcher.top_load = max(cfg.world.loads, default=1)
-        _watch(env, watcher, bridge, run_id, live, fleet)
+        _watch(env, watcher, bridge, run_id, live, fleet, on_run)
     except bus.BusError:
         pass  # the environment died before its hub was up: its own error says why
     except KeyboardInterrupt:
@@ -132,6 +134,8 @@ def run_standing(
         if watcher is not None:
             watcher.close()
         code = env.finish(timeout_s=30.0)
+        for summary in env.new_summaries() if on_run is not None else ():
+            on_run(summary)
         fleet.stop()
         os.unlink(f.name)
     summaries = env.summaries()
@@ -156,12 +160,17 @@ def run_standing(
 LAST_STATUS_S = 2.0  # how long the environment's last messages may trail its exit
 
 
-def _watch(env: EnvironmentProcess, watcher, bridge, run_id: str, live: bool, fleet) -> None:
+def _watch(
+    env: EnvironmentProcess, watcher, bridge, run_id: str, live: bool, fleet, on_run=None
+) -> None:
     """Until the environment exits: the live view (if any) and the Foxglove feed (if any); the
     robots the fault schedule crashed to come back are started again."""
     view = LiveView(f"swarm up — run {run_id}", "starting the environment...") if live else None
     try:
         while env.poll() is None:
+            if on_run is not None:
+                for summary in env.new_summaries():
+                    on_run(summary)
             fleet.revive()
             update = watcher.poll()
             if bridge is not None:

@@ -202,41 +202,58 @@ def _outcome(setting: Setting, results, oracle) -> Outcome:
 
 
 def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) -> list[Outcome]:
-    """Every setting in the process emulator (lockstep), one run at a time, then its logs."""
+    """Every setting in the process emulator (lockstep), then its logs: one standing swarm
+    per robot count, whose robot processes make every run of that count, one after the other
+    (orchestrator.emulate.run.run_standing)."""
     from environment.emulation import Emulation
     from orchestrator import analysis
-    from orchestrator.emulate.run import run_emulation
+    from orchestrator.emulate.run import run_standing
 
     log_dir.mkdir(parents=True, exist_ok=True)
-    outcomes = []
+    swarms: dict[int, list[tuple[Setting, int, RunConfig, Path]]] = {}
     for s in plan.settings():
-        runs = []
         for r in range(plan.runs):
-            if progress:
-                progress(f"{s.label()}, run {r + 1}/{plan.runs}", 0)
             cfg = plan.config(s, r)
             path = log_dir / f"{s.name}-r{r}.mcap"
             path.unlink(missing_ok=True)
-            summary = run_emulation(
-                cfg,
-                Emulation(lockstep=True),
-                run_id=f"{s.name}-r{r}",
-                host="127.0.0.1",
-                port=0,
-                spawn=cfg.robots,
-                log_path=path,
-                live=False,
-            )
+            swarms.setdefault(cfg.robots, []).append((s, r, cfg, path))
+    made: dict[Setting, list[dict]] = {}
+    for robots, runs in swarms.items():
+        ended = [0]
+
+        def on_run(_summary, runs=runs, ended=ended) -> None:
+            setting, r = runs[ended[0]][:2]
+            ended[0] += 1
+            if progress:
+                last = ended[0] == len(runs) or runs[ended[0]][0] != setting
+                progress(f"{setting.label()}, run {r + 1}/{plan.runs}", int(last))
+
+        summaries = run_standing(
+            [cfg for _, _, cfg, _ in runs],
+            Emulation(lockstep=True),
+            run_id=f"paper-{robots}",
+            host="127.0.0.1",
+            port=0,
+            spawn=robots,
+            log_paths=[path for *_, path in runs],
+            live=False,
+            on_run=on_run,
+        )
+        for (setting, r, _, path), summary in zip(runs, summaries, strict=False):
             if summary.get("error") or not path.exists():
                 raise ExperimentError(
-                    f"emulated run {s.name}-r{r} failed: {summary.get('error')} "
+                    f"emulated run {setting.name}-r{r} failed: {summary.get('error')} "
                     f"(log: {path}); the environment's own error is printed above"
                 )
-            runs.append(analysis.run_measures(analysis.read_run(path)))
-        outcomes.append(_outcome_of_logs(s, runs))
-        if progress:
-            progress("", 1)
-    return outcomes
+        if len(summaries) < len(runs):
+            setting, r = runs[len(summaries)][:2]
+            raise ExperimentError(
+                f"the standing swarm of {robots} robots stopped before run {setting.name}-r{r} "
+                "(interrupted, or a robot was lost); the environment's own error is above"
+            )
+        for setting, _, _, path in runs:
+            made.setdefault(setting, []).append(analysis.run_measures(analysis.read_run(path)))
+    return [_outcome_of_logs(s, made[s]) for s in plan.settings()]
 
 
 def _outcome_of_logs(setting: Setting, runs: list[dict]) -> Outcome:

@@ -162,13 +162,14 @@ def test_experiment_paper_writes_figures_results_and_report(swarm, tmp_path):
 
 @pytest.mark.slow
 def test_experiment_paper_emulated_equals_simulated(swarm, tmp_path):
+    # four runs, one standing swarm of 3 robots: each run as a fresh swarm would make it
     grid = (
         "--runs",
-        "1",
+        "2",
         "--robots",
         "3",
         "--algorithms",
-        "threshold",
+        "threshold,automata",
         "--selections",
         "max",
         "--noises",
@@ -183,7 +184,7 @@ def test_experiment_paper_emulated_equals_simulated(swarm, tmp_path):
         "experiment", "paper", *grid, "--emulate", "--out", str(tmp_path / "emu"), timeout=300
     )
     assert sim.returncode == 0 and emu.returncode == 0, emu.stderr
-    assert list((tmp_path / "emu" / "logs").glob("*.mcap"))
+    assert len(list((tmp_path / "emu" / "logs").glob("*.mcap"))) == 4
     # lockstep with no faults is the simulator, run for run (repetition r: seed + r, run 0)
     assert (tmp_path / "emu" / "results.csv").read_text() == (
         tmp_path / "sim" / "results.csv"
