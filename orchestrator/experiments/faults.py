@@ -169,41 +169,56 @@ def emulate_subset(
     plan: FaultPlan, results: list[Result], log_dir: Path, progress: Progress | None = None
 ) -> list[str]:
     """One level of each kind (EMULATED), repetition 0, in the emulator: lockstep, checked
-    against the simulator, and asynchronous. Returns the differences found (none: equal)."""
+    against the simulator, and asynchronous. Returns the differences found (none: equal).
+
+    One standing swarm per mode makes every run without crashes; a crash schedule's run has
+    a fresh swarm of its own (crashed processes cannot be reset for the next run)."""
     from environment.emulation import Emulation
     from orchestrator.analysis.conformance import trace_differences
-    from orchestrator.emulate.run import run_emulation
+    from orchestrator.emulate.run import run_standing
 
     log_dir.mkdir(parents=True, exist_ok=True)
     differences = []
+    swarms: dict[tuple[str, bool], list] = {}
     for result in results:
         cell = result.cell
         if EMULATED.get(cell.kind) != cell.level:
             continue
         cfg = plan.config(cell, 0)
-        for mode, emu in (("lockstep", Emulation(lockstep=True)), ("async", Emulation())):
+        for mode in ("lockstep", "async"):
             name = f"{cell.algorithm}-{cell.selection}-{cell.kind}-{cell.lambda0:g}-{mode}"
-            if progress:
-                progress(f"emulating {name}", 0)
             path = log_dir / f"{name}.mcap"
             path.unlink(missing_ok=True)
-            summary = run_emulation(
-                cfg,
+            crashes = cfg.faults is not None and bool(cfg.faults.crashes)
+            swarms.setdefault((mode, crashes), []).append((result, cfg, name, path))
+    for (mode, crashes), jobs in swarms.items():
+        emu = Emulation(lockstep=mode == "lockstep")
+        for batch in [[job] for job in jobs] if crashes else [jobs]:
+            if progress:
+                progress(
+                    f"emulating {batch[0][2]}"
+                    + (f" and {len(batch) - 1} more" if len(batch) > 1 else ""),
+                    0,
+                )
+            summaries = run_standing(
+                [cfg for _, cfg, _, _ in batch],
                 emu,
-                run_id=name,
+                run_id=batch[0][2],
                 host="127.0.0.1",
                 port=0,
-                spawn=cfg.robots,
-                log_path=path,
+                spawn=batch[0][1].robots,
+                log_paths=[path for *_, path in batch],
                 live=False,
             )
-            if summary.get("error"):
-                differences.append(f"{name}: {summary['error']}")
-                continue
-            if summary.get("ratio_faults") is not None:
-                result.emulated[mode] = summary["ratio_faults"]
-            if mode == "lockstep":
-                differences += [f"{name}: {d}" for d in trace_differences(path, cfg, limit=3)]
+            for k, (result, cfg, name, path) in enumerate(batch):
+                summary = summaries[k] if k < len(summaries) else {"error": "not made"}
+                if summary.get("error"):
+                    differences.append(f"{name}: {summary['error']}")
+                    continue
+                if summary.get("ratio_faults") is not None:
+                    result.emulated[mode] = summary["ratio_faults"]
+                if mode == "lockstep":
+                    differences += [f"{name}: {d}" for d in trace_differences(path, cfg, limit=3)]
     return differences
 
 
