@@ -20,8 +20,8 @@ def assign(
     """Choices (..., N) (-1 idle) covering as much of ``loads`` (..., K) as robots allow.
 
     ``rates``: (N, K) integer work rates (ones for unit work). ``available`` (..., N):
-    the robots it may assign this tick (a fault-aware optimum: alive, not cut off, and
-    whose round trip survived); all when None. ``fixed`` (..., N): the tasks the others
+    the robots it may assign this tick (a fault-aware optimum: the robots that work this
+    tick, orchestrator.sim.batch); all when None. ``fixed`` (..., N): the tasks the others
     keep working on (their last assignment, -1 none); they idle when None.
     """
     loads = np.asarray(loads, dtype=np.int64)

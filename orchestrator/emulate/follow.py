@@ -205,7 +205,7 @@ def optimum_of(cfg: RunConfig, summary: dict) -> dict:
     best = float(oracle.makespan[0]) if oracle.cleared[0] else None
     out = {"optimum": best, "ratio": makespan / best if best else None}
     if cfg.faults.any:  # the same faults' workforce: the allocation's own efficiency
-        # (a greedy reference when silenced robots persist: it may take longer than the run)
+        # (a lower bound: it directs every robot that works; it may take longer than the run)
         longer = dataclasses.replace(cfg.world, max_ticks=max(cfg.world.max_ticks, 4 * makespan))
         aware = simulate(cfg.with_(algorithm="oracle", runs=1, world=longer))
         fair = float(aware.makespan[0]) if aware.cleared[0] else None

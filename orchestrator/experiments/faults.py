@@ -337,7 +337,8 @@ def report(results: Sequence[Result], header: dict, figures: Sequence[Path]) -> 
         f"{header['wall_s']:.1f} s.",
         "",
         "Each makespan is divided by the fault-aware optimum: the central oracle given the same "
-        "workforce each tick (robots alive, not cut off, whose round trip survived). A ratio of "
+        "workforce each tick (the live robots that work: reached, or holding a commitment), "
+        "which it may direct at will, so no policy beats it. A ratio of "
         "1 means the decentralised allocation lost nothing beyond the capacity the faults took.",
         "",
         f"## Robustness: the first level past {THRESHOLD} x the fault-aware optimum",

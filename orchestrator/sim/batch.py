@@ -266,12 +266,19 @@ class Chunk:
         fresh = None
         decides = everyone if faults is None else faults.decides
         counts = everyone if faults is None else faults.counts
-        if runs.algorithm == ORACLE:  # central, no lag: it assigns whom it can reach
-            persist = runs.timing.on_silence == "persist"
-            choice = oracle.assign(
-                loads, runs.oracle_rates, counts & alive, pipe.task if persist else None
-            )
-            pipe.task = np.where(counts, choice, pipe.task)
+        if runs.algorithm == ORACLE:  # central, no lag: it assigns its workforce
+            # The workforce: the robots that work this tick. With ``persist`` a robot it
+            # cannot reach works on, so it is every live robot reached now or holding a
+            # commitment (not too stale); the oracle directs all of them, as if it could
+            # reach them: a lower bound on any makespan under the same faults.
+            force = counts & alive
+            if runs.timing.on_silence == "persist":
+                held = pipe.obs >= 0
+                if runs.timing.max_staleness is not None:
+                    held &= tick - pipe.obs <= runs.timing.max_staleness
+                force = force | (alive & held)
+            choice = oracle.assign(loads, runs.oracle_rates, force)
+            pipe.task = np.where(force, choice, pipe.task)
             pipe.obs = np.where(counts, tick, pipe.obs)
             fresh = counts & alive
             work = world.apply_work(loads, choice, runs.rates)

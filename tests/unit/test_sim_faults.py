@@ -57,14 +57,22 @@ def test_the_schedule_crashes_among_the_living_and_brings_them_back():
     assert not np.array_equal(alive[2][0], alive[2][1])  # each run its own victims
 
 
-@settings(max_examples=15, deadline=None)
-@given(model=faults, seed=st.integers(0, 2**40), algorithm=st.sampled_from(RULED))
-def test_no_decentralised_policy_beats_the_fault_aware_optimum(model, seed, algorithm):
-    """When a robot the faults silence idles (on_silence idle), the oracle with the same
-    workforce is optimal. (When silenced robots persist, it is a greedy reference: its own
-    stranded assignments may be worse than a policy's.)"""
-    idle = Timing(on_silence="idle")
-    cfg = RunConfig.of(algorithm, robots=8, runs=5, seed=seed, faults=model, timing=idle)
+@settings(max_examples=25, deadline=None)
+@given(
+    model=faults,
+    seed=st.integers(0, 2**40),
+    algorithm=st.sampled_from(RULED),
+    on_silence=st.sampled_from(["persist", "idle"]),
+    staleness=st.sampled_from([None, 1, 3]),
+)
+def test_no_decentralised_policy_beats_the_fault_aware_optimum(
+    model, seed, algorithm, on_silence, staleness
+):
+    """The oracle with the same workforce each tick is never beaten: with ``idle`` the
+    robots the faults silence; with ``persist`` every live robot that works (reached, or
+    holding a commitment not too stale), all of which the oracle may direct."""
+    timing = Timing(on_silence=on_silence, max_staleness=staleness)
+    cfg = RunConfig.of(algorithm, robots=8, runs=5, seed=seed, faults=model, timing=timing)
     cfg = cfg.with_(world=cfg.world.__class__(loads=(20, 10, 5, 30), max_ticks=400))
     best = simulate(cfg.with_(algorithm="oracle"))
     ours = simulate(cfg)
