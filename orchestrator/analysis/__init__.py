@@ -14,6 +14,7 @@ from orchestrator.analysis.logread import (
 )
 from orchestrator.analysis.measures import (
     EMULATED_MEASURES,
+    FAULT_MEASURES,
     MEASURES,
     STALENESS_MEASURES,
     aggregate,
@@ -24,6 +25,7 @@ from orchestrator.analysis.runlog import RunLog, read_run
 
 __all__ = [
     "EMULATED_MEASURES",
+    "FAULT_MEASURES",
     "MEASURES",
     "STALENESS_MEASURES",
     "LogError",

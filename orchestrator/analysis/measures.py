@@ -18,6 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from environment.faults import FaultModel
 from orchestrator.analysis.delivery import message_counts, staleness
 from orchestrator.analysis.membership import membership_summary
 from orchestrator.analysis.runlog import COUNTED, RunLog
@@ -41,6 +42,11 @@ STALENESS_MEASURES = (
     ("work_staleness", "work's staleness (ticks, mean)", True),
     ("stale_work", "work on stale decisions (share)", True),
     ("persisted_work", "work on persisted commitments (share)", None),
+)
+# ... of runs under faults: the oracle with the same workforce each tick (docs/model.md)
+FAULT_MEASURES = (
+    ("optimum_faults", "fault-aware optimum (ticks)", True),
+    ("ratio_faults", "ratio to it (allocation)", True),
 )
 FAULT_KINDS = ("loss", "crash", "restart", "partition_start", "duplicate", "delay", "leave")
 
@@ -201,7 +207,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
     cfg, s = run.config, series(run)
     cleared, makespan = clearing(cfg, s["tick"], s["loads"])
     n = makespan if cleared else len(s["tick"])  # the ticks that count, as in the simulator
-    optimum = oracle_makespan(cfg)
+    optimum = oracle_makespan(cfg.with_(faults=FaultModel()))  # what the faults took, too
+    aware = oracle_makespan(cfg) if cfg.faults is not None and cfg.faults.any else None
     out = {
         "file": run.path,
         "source": run.source,
@@ -218,6 +225,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
         "makespan": makespan,
         "optimum": optimum,
         "ratio": makespan / optimum if cleared and optimum else None,
+        "optimum_faults": aware,
+        "ratio_faults": makespan / aware if cleared and aware else None,
         "work_ticks": int((s["busy"] - s["wasted"])[:n].sum()),
         "wasted_ticks": int(s["wasted"][:n].sum()),
         "idle_ticks": int(s["idle"][:n].sum()),
@@ -262,6 +271,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
 def aggregate(runs: list[dict]) -> dict:
     """The mean, std and 95% interval over runs of every scalar measure (None values left out)."""
     keys = [k for k, _, _ in MEASURES]
+    if any(r.get("optimum_faults") is not None for r in runs):
+        keys += [k for k, _, _ in FAULT_MEASURES]
     if any(r.get("work_staleness") is not None for r in runs):
         keys += [k for k, _, _ in STALENESS_MEASURES]
     if any(r["source"] == "emulator" for r in runs):

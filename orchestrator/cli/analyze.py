@@ -143,7 +143,12 @@ def compare(
     fmt = output_format(fmt, json_out)
     runs_a, runs_b = analyse_paths([a], with_series=False), analyse_paths([b], with_series=False)
     emulated = any(r["source"] == "emulator" for r in runs_a + runs_b)
-    measures = analysis.MEASURES + (analysis.EMULATED_MEASURES if emulated else ())
+    faults = any(r.get("optimum_faults") is not None for r in runs_a + runs_b)
+    measures = (
+        analysis.MEASURES
+        + (analysis.FAULT_MEASURES if faults else ())
+        + (analysis.EMULATED_MEASURES if emulated else ())
+    )
     rows = []
     for key, label, lower_better in measures:
         xa = [float(r[key]) for r in runs_a if r.get(key) is not None]

@@ -7,7 +7,12 @@ from pathlib import Path
 from rich.console import Console
 from rich.text import Text
 
-from orchestrator.analysis import EMULATED_MEASURES, MEASURES, STALENESS_MEASURES
+from orchestrator.analysis import (
+    EMULATED_MEASURES,
+    FAULT_MEASURES,
+    MEASURES,
+    STALENESS_MEASURES,
+)
 from orchestrator.cli.sheets import Column, Sheet, csv_text, markdown, print_sheets
 from orchestrator.cli.summaries import policy_label
 
@@ -47,7 +52,7 @@ SHORT = {
 
 
 def _digits(key: str) -> int:
-    if key in ("ratio", "stale_work", "persisted_work"):
+    if key in ("ratio", "ratio_faults", "stale_work", "persisted_work"):
         return 3
     return 2 if key in ("switches_per_robot", "staleness_ticks", "work_staleness") else 1
 
@@ -55,8 +60,12 @@ def _digits(key: str) -> int:
 def _measures(runs: list[dict]) -> tuple:
     emulated = any(r["source"] == "emulator" for r in runs)
     stale = any(r.get("work_staleness") is not None for r in runs)
+    faults = any(r.get("optimum_faults") is not None for r in runs)
     return (
-        MEASURES + (STALENESS_MEASURES if stale else ()) + (EMULATED_MEASURES if emulated else ())
+        MEASURES
+        + (FAULT_MEASURES if faults else ())
+        + (STALENESS_MEASURES if stale else ())
+        + (EMULATED_MEASURES if emulated else ())
     )
 
 

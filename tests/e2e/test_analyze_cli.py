@@ -190,3 +190,21 @@ def test_experiment_paper_emulated_equals_simulated(swarm, tmp_path):
         tmp_path / "sim" / "results.csv"
     ).read_text()
     assert not swarm.leftovers()
+
+
+def test_a_faulted_log_is_measured_against_both_optima(swarm, tmp_path):
+    """The fault-free optimum (what the faults took, too) and the fault-aware one (the
+    allocation's own efficiency), as `swarm sim` reports them for the same run."""
+    log = tmp_path / "f.mcap"
+    sim = swarm.run(
+        "sim", "--runs", "1", "--loss", "0.3", "--crash", "6@5", "--out", str(log), "--json"
+    )
+    assert sim.returncode == 0, sim.stderr
+    want = json.loads(sim.stdout)
+    got = swarm.run("analyze", str(log), "--json")
+    assert got.returncode == 0, got.stderr
+    run = json.loads(got.stdout)["runs"][0]
+    assert run["optimum"] == want["optimum"] == 34.0
+    assert run["optimum_faults"] == want["optimum_faults"] > run["optimum"]
+    assert run["ratio_faults"] == run["makespan"] / run["optimum_faults"] >= 1.0
+    assert "fault-aware optimum" in swarm.run("analyze", str(log)).stdout
