@@ -285,7 +285,8 @@ def robustness(results: Sequence[Result]) -> list[dict]:
 
 def write_figures(results: Sequence[Result], out_dir: Path, label: str) -> list[Path]:
     """One figure per load mode: a panel per fault kind, a line per algorithm/rule (the
-    ratio to the fault-aware optimum, mean and 95% band), emulated runs as markers."""
+    ratio to the fault-aware optimum, mean and 95% band; dotted, the ratio to the
+    fault-free one), emulated runs as markers."""
     from orchestrator.analysis.plots import _pyplot, _save, _wrap
 
     plt = _pyplot()
@@ -307,6 +308,8 @@ def write_figures(results: Sequence[Result], out_dir: Path, label: str) -> list[
                 ax.plot(x, mean, marker="o", ms=3, color=colour, label=line)
                 ax.fill_between(x, [s["ci95"][0] for s in stats], [s["ci95"][1] for s in stats],
                                 color=colour, alpha=0.18, lw=0)  # fmt: skip
+                plain = [float(r.ratio.mean()) for r in rs]  # what the faults took, too
+                ax.plot(x, plain, ls=":", lw=1.1, color=colour)
                 for r in rs:
                     for how, marker in (("lockstep", "s"), ("async", "^")):
                         if how in r.emulated:
@@ -317,7 +320,9 @@ def write_figures(results: Sequence[Result], out_dir: Path, label: str) -> list[
             ax.set_xlabel(_wrap(KINDS[kind][1], 3.0, 8), fontsize=8)
             ax.set_yscale("log")
             ax.grid(True, alpha=0.3)
-        axes[0][0].set_ylabel("makespan / fault-aware optimum", fontsize=8)
+        axes[0][0].set_ylabel(
+            "makespan / optimum (solid: fault-aware, dotted: fault-free)", fontsize=8
+        )
         handles, names = axes[0][0].get_legend_handles_labels()
         fig.legend(handles, names, loc="lower center", ncol=len(names), fontsize=8, frameon=False)
         title = f"Robustness, {mode} loads: {label}; squares lockstep, triangles async"
