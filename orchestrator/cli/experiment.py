@@ -11,6 +11,7 @@ from typing import Annotated
 
 import typer
 
+from orchestrator.cli import fault_options as f
 from orchestrator.experiments import paper as ex
 from orchestrator.experiments import results
 
@@ -88,12 +89,21 @@ def paper(
     static: Annotated[
         bool, typer.Option("--static/--no-static", help="Include static loads.")
     ] = True,
+    loss: f.LossOpt = None,
+    burst: f.BurstOpt = None,
+    partition: f.PartitionOpt = None,
+    crash: f.CrashOpt = None,
+    restart: f.RestartOpt = None,
+    faults_file: f.FaultsFileOpt = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the claims as one JSON object.")
     ] = False,
 ) -> None:
-    """The paper's experiments: RTM and LA, max and random, noise levels, static and dynamic loads."""
+    """The paper's experiments: RTM and LA, max and random, noise levels, static and dynamic
+    loads; under a fault schedule too (the same options as swarm sim and swarm up)."""
+    model, _ = f.build_faults(**f.fault_options(locals()))
     plan = ex.Plan(
+        faults=model,
         algorithms=_policies(algorithms),
         selections=_names(selections, ex.SELECTIONS, "'--selections'"),
         noises=_floats(noises, "'--noises'"),

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from environment.faults import FaultModel
 from environment.world import WorldParams
 from orchestrator.config import RunConfig
 from robot.registry import PolicySpec, parameter_types
@@ -94,6 +95,7 @@ class Plan:
     seed: int = 0
     max_ticks: int = 10_000
     loads: tuple[int, ...] = LOADS
+    faults: FaultModel = dataclasses.field(default_factory=FaultModel)  # every run's, if any
 
     def settings(self) -> list[Setting]:
         modes = ((0.0,) if self.static else ()) + tuple(self.lambdas)
@@ -123,10 +125,11 @@ class Plan:
             robots=self.robots,
             runs=1,
             seed=self.seed + repetition,
+            faults=self.faults,
         )
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return dataclasses.asdict(self)  # the fault model too, as plain data
 
 
 @dataclass
@@ -173,7 +176,8 @@ def simulate_plan(plan: Plan, progress: Progress | None = None) -> list[Outcome]
             progress(f"{NAMES[first.algorithm]} {first.selection} {first.mode}", 0)
         cfgs = [plan.config(s, r) for s in members for r in range(plan.runs)]
         results = simulate_many(cfgs, keep_curves=True)
-        oracle = simulate_many([c.with_(algorithm="oracle") for c in cfgs])
+        # the fault-free optimum, as swarm analyze gives it for the emulated logs
+        oracle = simulate_many([c.with_(algorithm="oracle", faults=FaultModel()) for c in cfgs])
         for i, s in enumerate(members):
             mine = slice(i * plan.runs, (i + 1) * plan.runs)
             found[s] = _outcome(s, results[mine], oracle[mine])
@@ -218,7 +222,10 @@ def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) ->
             path.unlink(missing_ok=True)
             swarms.setdefault(cfg.robots, []).append((s, r, cfg, path))
     made: dict[Setting, list[dict]] = {}
-    for robots, runs in swarms.items():
+    batches = list(swarms.items())
+    if plan.faults.crashes:  # crashed processes cannot be reset: a fresh swarm per run
+        batches = [(robots, [run]) for robots, runs in batches for run in runs]
+    for robots, runs in batches:
         ended = [0]
 
         def on_run(_summary, runs=runs, ended=ended) -> None:
@@ -231,7 +238,7 @@ def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) ->
         summaries = run_standing(
             [cfg for _, _, cfg, _ in runs],
             Emulation(lockstep=True),
-            run_id=f"paper-{robots}",
+            run_id=f"paper-{robots}" if len(runs) > 1 else f"{runs[0][0].name}-r{runs[0][1]}",
             host="127.0.0.1",
             port=0,
             spawn=robots,

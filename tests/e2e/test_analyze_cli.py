@@ -208,3 +208,22 @@ def test_a_faulted_log_is_measured_against_both_optima(swarm, tmp_path):
     assert run["optimum_faults"] == want["optimum_faults"] > run["optimum"]
     assert run["ratio_faults"] == run["makespan"] / run["optimum_faults"] >= 1.0
     assert "fault-aware optimum" in swarm.run("analyze", str(log)).stdout
+
+
+@pytest.mark.slow
+def test_experiment_paper_under_faults_emulated_equals_simulated(swarm, tmp_path):
+    """The paper's grid under a fault schedule, with a crash (a fresh swarm per emulated run:
+    crashed processes cannot be reset): the emulator in lockstep is the simulator."""
+    grid = (
+        *("--runs", "2", "--robots", "4", "--algorithms", "threshold", "--selections", "max"),
+        *("--noises", "0.05", "--lambdas", "", "--loss", "0.1", "--crash", "1@3"),
+    )
+    sim = swarm.run("experiment", "paper", *grid, "--out", str(tmp_path / "sim"))
+    emu = swarm.run(
+        "experiment", "paper", *grid, "--emulate", "--out", str(tmp_path / "emu"), timeout=300
+    )
+    assert sim.returncode == 0 and emu.returncode == 0, emu.stderr
+    assert json.loads((tmp_path / "sim" / "plan.json").read_text())["faults"]["loss"] == 0.1
+    csv = (tmp_path / "emu" / "results.csv").read_text()
+    assert csv == (tmp_path / "sim" / "results.csv").read_text()
+    assert not swarm.leftovers()
