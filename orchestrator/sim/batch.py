@@ -17,7 +17,7 @@ from environment import oracle, streams, world
 from environment.streams import Purpose
 from orchestrator.config import ORACLE, RunConfig
 from orchestrator.sim.contract import check_choice, check_state
-from orchestrator.sim.faults import BatchFaults
+from orchestrator.sim.faults import BatchFaults, TickFaults
 from orchestrator.sim.pipeline import Pipeline
 from orchestrator.sim.workers import shared_zeros
 from robot.errors import PolicyLoadError
@@ -46,6 +46,7 @@ class TickRecord:
     alive: int | None = None  # robots in the run (not crashed); None: all
     staleness: np.ndarray | None = None  # (N,) ticks since the work's observation (-1 idle)
     fresh: np.ndarray | None = None  # (N,) bool: a choice renewed the robot's commitment
+    faults: TickFaults | None = None  # run 0's fault masks this tick, (N,) each (the log's /fault)
 
 
 @dataclass(frozen=True)
@@ -391,4 +392,5 @@ def record(
         alive=None if faults is None else int(faults.alive[0].sum()),
         staleness=None if staleness is None else staleness[0],
         fresh=None if fresh is None else fresh[0],
+        faults=None if faults is None else faults.take(0),
     )

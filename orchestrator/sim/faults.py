@@ -25,11 +25,11 @@ class TickFaults:
     decides: np.ndarray  # alive, not cut off, and its observation arrived
     counts: np.ndarray  # ... and its choice arrived
     restarted: np.ndarray  # came back at the start of this tick
+    cut: np.ndarray  # cut off by a partition this tick
 
     def take(self, rows: np.ndarray) -> TickFaults:
-        return TickFaults(
-            *(a[rows] for a in (self.alive, self.decides, self.counts, self.restarted))
-        )
+        masks = (self.alive, self.decides, self.counts, self.restarted, self.cut)
+        return TickFaults(*(a[rows] for a in masks))
 
 
 class BatchFaults:
@@ -80,7 +80,7 @@ class BatchFaults:
                 cut |= members
         lost = self.links.lost(tick)
         decides = self.alive & ~cut & ~lost[0]
-        return TickFaults(self.alive.copy(), decides, decides & ~lost[1], restarted)
+        return TickFaults(self.alive.copy(), decides, decides & ~lost[1], restarted, cut)
 
     def keep(self, rows: np.ndarray) -> None:
         """Forget every run but ``rows`` (a mask)."""

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from environment import records
+from environment.injection import Injection
 from environment.recorder import Recorder
 from orchestrator.config import RunConfig
 from orchestrator.provenance import versions
@@ -39,7 +40,8 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
     keys = RobotKeys.make(cfg.seed, np.arange(cfg.robots), cfg.world.n_tasks)
     spec = cfg.policy
     state0 = None if cfg.oracle else spec.policy.initial_state(spec.params, keys)
-    before = {"state": state0, "feedback": None}
+    before = {"state": state0, "feedback": None, "members": np.ones(cfg.robots, dtype=bool)}
+    news = Injection(cfg.faults, cfg.seed, cfg.robots)  # partitions' starts and ends, as logged
     path.parent.mkdir(parents=True, exist_ok=True)
     with Recorder(path, metadata=metadata) as log:
         lag, act = cfg.timing.obs_lag, cfg.timing.act_lag
@@ -49,6 +51,8 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
             t_ns = start_ns + rec.tick * TICK_NS
             past.append((rec.stimulus, before["feedback"]))
             seen = rec.tick - lag  # the observation the robots decided on at this tick
+            if rec.faults is not None:
+                _faults(log, rec, seen, t_ns)
             if seen >= 0:
                 _decisions(log, rec, seen, *past[0], t_ns)
             alive = cfg.robots if rec.alive is None else rec.alive
@@ -75,6 +79,30 @@ def write_sim_log(cfg: RunConfig, path: Path) -> SimResult:
                 log_time_ns=t_ns,
             )
             before["state"], before["feedback"] = rec.state, rec.feedback
+
+        def _faults(log, rec: TickRecord, seen: int, t_ns: int) -> None:
+            """This tick's /fault records, as the environment writes them in lockstep."""
+            f, tick = rec.faults, rec.tick
+
+            def fault(kind: str, robot: int | None, **detail) -> None:
+                body = records.fault(tick, kind, robot, detail)
+                log.write(records.FAULT, body, log_time_ns=t_ns)
+
+            for robot in np.flatnonzero(f.restarted).tolist():
+                fault("restart", robot, restart=cfg.faults.restart)
+            crashes = {c.tick: c for c in cfg.faults.crashes}
+            for robot in np.flatnonzero(before["members"] & ~f.alive).tolist():
+                back = crashes[tick].restart_tick if tick in crashes else None
+                fault("crash", robot, injected=True, restart_tick=back)
+            before["members"] = f.alive
+            for what, index, robots in news.partition_news(tick):
+                fault(f"partition_{what}", None, partition=index, robots=robots)
+            if seen < 0:  # nothing sent yet (the first ticks of a lag): nothing to lose
+                return
+            for robot in np.flatnonzero(f.alive & ~f.cut & ~f.decides).tolist():
+                fault("loss", robot, message="obs", decided_tick=tick)
+            for robot in np.flatnonzero(f.decides & ~f.counts).tolist():
+                fault("loss", robot, message="choice", decided_tick=seen)
 
         def _decisions(log, rec: TickRecord, seen: int, stimulus, fb, t_ns: int) -> None:
             """Each robot's decision of this tick, logged under the tick it decided on."""

@@ -13,6 +13,7 @@ from environment.faults import Crash, FaultModel, Partition
 from environment.world import WorldParams
 from orchestrator.analysis.conformance import trace_differences
 from orchestrator.analysis.logread import read_metadata
+from orchestrator.sim.log import write_sim_log
 from tests.e2e.test_up import check_world, read_log
 
 pytestmark = pytest.mark.slow
@@ -80,7 +81,26 @@ def test_lockstep_with_faults_is_the_simulator(swarm, tmp_path, kind, algorithm,
     if kind in ("duplicates", "everything"):
         assert faults["duplicate"] == summary["duplicates"] > 0
     assert (summary.get("optimum_faults") is not None) == model.any
+    # the simulator's log of the same run has the same faults, fault for fault
+    write_sim_log(cfg.with_(runs=1), tmp_path / "sim.mcap")
+    assert _model_faults(read_log(tmp_path / "sim.mcap")) == _model_faults(log)
     assert not swarm.leftovers()
+
+
+def _model_faults(log) -> collections.Counter:
+    """The fault model's own records (not the emulator's joins, leaves and duplicates)."""
+    kinds = ("loss", "crash", "restart", "partition_start", "partition_end")
+    return collections.Counter(
+        (
+            f["tick"],
+            f["kind"],
+            f["robot"],
+            f["detail"].get("message"),
+            f["detail"].get("decided_tick"),
+        )
+        for f in log["/fault"]
+        if f["kind"] in kinds
+    )
 
 
 @pytest.mark.parametrize("kind", ["bursts", "partitions", "restart-keep", "everything"])
