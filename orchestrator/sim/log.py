@@ -1,7 +1,8 @@
 """`swarm sim --out`: a simulated run written with the emulator's log contract.
 
-The same topics and fields as ``swarm up`` writes (``/world``, and per robot
-``/robot/<id>/obs``, ``/state``, ``/choice``), so one analysis reads both. Log
+The same topics and fields as ``swarm up`` writes (``/world``, the fault model's
+``/fault`` records, and per robot ``/robot/<id>/obs``, ``/state``, ``/choice``), so
+one analysis reads both. Log
 times are synthetic: the wall-clock start plus one millisecond per tick.
 ``/robot/<id>/state`` at tick t is the state the robot decided with at t.
 """
