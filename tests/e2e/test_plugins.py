@@ -165,6 +165,28 @@ def test_a_robot_that_cannot_load_the_policy_says_so_and_leaves(plugged, swarm, 
     assert not swarm.leftovers() and not plugged.leftovers()
 
 
+def test_remote_robots_with_the_plugin_installed_run_it(plugged, venv, tmp_path):
+    """Robots joined with `swarm robot` (as on another host, where the plug-in is installed
+    too) load it from the welcome, and the run equals the simulator."""
+    port = bus.free_tcp_port()
+    up = plugged.start(
+        "up", "--algorithm", "egreedy", "--param", "epsilon=0.2", *MODEL, "--lockstep",
+        "--spawn", "2", "--listen", f"127.0.0.1:{port}", "--run-id", "remote",
+        "--log-dir", str(tmp_path / "logs"), "--quiet", "--json",
+    )  # fmt: skip
+    robots = plugged.run(
+        "robot", "--connect", f"tcp/127.0.0.1:{port}", "--run-id", "remote", "--ids", "2-5"
+    )
+    assert robots.returncode == 0, robots.stderr[-2000:]
+    done = plugged.wait(up, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert summary["cleared"] and summary["choices_in_time"] == 6 * summary["ticks"]
+    log = tmp_path / "logs" / "remote.mcap"
+    assert _trace_differences(venv, log, [*MODEL]) == []
+    assert not plugged.leftovers()
+
+
 def test_an_experiment_runs_the_plugin_beside_the_paper(plugged, tmp_path):
     out = tmp_path / "exp"
     args = ["--algorithms", "threshold,egreedy", "--runs", "2", "--noises", "0.2", "--lambdas", ""]
