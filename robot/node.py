@@ -41,6 +41,7 @@ JOIN_POLL_S = 0.005
 WARN_EVERY_S = 1.0
 JOIN_TIMEOUT_S = 60.0  # as `swarm up --join-timeout-s`: start robots any time before it
 GIVE_UP_S = 120.0  # how long a robot waits for an environment it lost
+SKIP = 8  # observations a robot may miss (dropped by a congested link) and still go on
 
 
 class Refused(Exception):
@@ -94,6 +95,7 @@ class RobotNode:
         self.limits = wire.Limits()  # the task count is known once welcomed
         self.heard_tick = -1  # the newest tick the environment is known to have opened
         self.max_gap = 1  # how far past it an observation may be (its schedule's silences)
+        self.ahead: int | None = None  # a tick too far past it, believed if the next follows
         self.spec: PolicySpec | None = None
         self.params = None  # the policy's parameters, once welcomed
         self.held = Held()  # messages delayed by injection, until due (a reset drops them)
@@ -247,10 +249,7 @@ class RobotNode:
             if msg.nonce == self.nonce:
                 raise Refused(msg.reason)
         elif isinstance(msg, wire.Obs):
-            # Ticks come one by one, but for the silences of the fault schedule (robot.faults.silence):
-            # one further ahead is forged or garbled, and would make the robot ignore the
-            # real ones after it.
-            if self.spec is not None and msg.tick <= self.heard_tick + self.max_gap:
+            if self.spec is not None and self._in_sequence(msg.tick):
                 self.heard_tick = max(self.heard_tick, msg.tick)
                 self._receive_obs(msg)
         elif isinstance(msg, wire.Kill):
@@ -264,6 +263,23 @@ class RobotNode:
             self.rejoining = True  # the environment lost this robot: say hello again
         elif isinstance(msg, wire.Control) and msg.command == "reset" and self.spec is not None:
             self.resetting = True  # the run ended, another follows: stop at once, join it
+
+    def _in_sequence(self, tick: int) -> bool:
+        """Whether to believe an observation of ``tick``, after the newest one heard of.
+
+        Ticks come one by one, but for the silences of the fault schedule
+        (robot.faults.silence) and observations the hub dropped on a congested link (its
+        sends never block: environment.bus): up to SKIP ticks past those are believed
+        at once. One further ahead is believed only when another follows it in sequence
+        (an outage's end): alone it is forged or garbled, and would make the robot ignore
+        the real ones after it. (Before, a single dropped observation silenced a robot for
+        the rest of the run.)"""
+        if tick <= self.heard_tick + self.max_gap + SKIP:
+            self.ahead = None
+            return True
+        believed = self.ahead is not None and self.ahead < tick <= self.ahead + self.max_gap + SKIP
+        self.ahead = None if believed else tick
+        return believed
 
     def _rewelcome(self, msg: wire.Welcome) -> None:
         """Admitted again after a rejoin: counted from the environment's next tick, with the

@@ -217,6 +217,16 @@ def test_a_robot_believes_only_what_is_addressed_to_it(hub):
     assert choice.tick == 0 and proc.poll() is None  # alive, and answering the real tick 0
     put("obs", wire.Obs(1, 5, [1.0, 2.0, 3.0, 4.0], 0, -1, 0, -1))
     assert next_message(inbox, "choice")[1].tick == 1
+    # ticks 2-4 dropped on a congested link: the robot answers the next one it gets
+    put("obs", wire.Obs(5, 5, [1.0, 2.0, 3.0, 4.0], 1, -1, 0, -1))
+    assert next_message(inbox, "choice")[1].tick == 5
+    # far ahead: alone it is not believed; the next in sequence is (the end of an outage)
+    put("obs", wire.Obs(40, 5, [1.0, 2.0, 3.0, 4.0], 39, -1, 0, -1))
+    put("obs", wire.Obs(6, 5, [1.0, 2.0, 3.0, 4.0], 5, -1, 0, -1))
+    assert next_message(inbox, "choice")[1].tick == 6  # tick 40 was passed over
+    put("obs", wire.Obs(60, 5, [1.0, 2.0, 3.0, 4.0], 59, -1, 0, -1))
+    put("obs", wire.Obs(61, 5, [1.0, 2.0, 3.0, 4.0], 60, -1, 0, -1))
+    assert next_message(inbox, "choice")[1].tick == 61
     put("control", wire.Control(5, "stop", "the real one"))
     assert proc.wait(10) == 0
 
