@@ -39,6 +39,7 @@ def _register() -> None:
         doctor,
         experiment,
         experiment_faults,
+        experiment_latency,
         pki,
         policy,
         robots,
@@ -49,6 +50,7 @@ def _register() -> None:
     )
 
     assert experiment_faults.faults  # registered on the experiment app by importing it
+    assert experiment_latency.latency
 
     policies = policy.catalogue()  # the registered policies and their parameters, in --help
     app.command("sim", epilog=policies)(sim.sim)

@@ -1,0 +1,200 @@
+"""The latency experiment's outputs: results.csv, the figures and REPORT.md, from its rows
+(orchestrator.experiments.latency.row)."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+from orchestrator.experiments.latency import COLUMNS, lag_ticks
+
+
+def write_csv(rows: Sequence[dict], path: Path) -> Path:
+    with open(path, "w", newline="") as f:
+        out = csv.DictWriter(f, fieldnames=COLUMNS)
+        out.writeheader()
+        for r in rows:
+            out.writerow({k: "" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)
+                          for k, v in r.items()})  # fmt: skip
+    return path
+
+
+def _lines(rows: Sequence[dict]) -> list[str]:
+    return list(dict.fromkeys(f"{r['algorithm']}/{r['selection']}" for r in rows))
+
+
+def _of(rows: Sequence[dict], line: str) -> list[dict]:
+    return sorted((r for r in rows if f"{r['algorithm']}/{r['selection']}" == line),
+                  key=lambda r: r["rho"])  # fmt: skip
+
+
+def write_figures(rows: Sequence[dict], out_dir: Path, label: str) -> list[Path]:
+    """latency.png: a panel per algorithm/rule, makespan against rho, the simulator's mean with
+    its 95% CI (dark band) and 95% prediction interval of one run (light band) at the mapped
+    lags, the emulated runs as triangles; latency-staleness.png (with --emulate): the
+    staleness the emulator measured against rho, and the mapping's L + A."""
+    from orchestrator.analysis.plots import _pyplot, _save, _wrap
+
+    plt = _pyplot()
+    lines = _lines(rows)
+    cols = min(2, len(lines))
+    nrows = (len(lines) + cols - 1) // cols
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.3 * nrows + 0.9), squeeze=False)
+    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.75 / (3.3 * nrows + 0.9),
+                        bottom=0.55 / (3.3 * nrows + 0.9) + 0.06, hspace=0.45, wspace=0.25)  # fmt: skip
+    for i, ax in enumerate(axes.flat):
+        if i >= len(lines):
+            ax.set_visible(False)
+            continue
+        mine = _of(rows, lines[i])
+        x = [r["rho"] for r in mine]
+        ax.fill_between(x, [r["makespan_pi95_lo"] for r in mine], [r["makespan_pi95_hi"] for r in mine],
+                        color="C0", alpha=0.12, lw=0, label="sim 95% PI, one run")  # fmt: skip
+        ax.fill_between(x, [r["makespan_ci95_lo"] for r in mine], [r["makespan_ci95_hi"] for r in mine],
+                        color="C0", alpha=0.3, lw=0, label="sim 95% CI, mean")  # fmt: skip
+        ax.plot(x, [r["makespan_mean"] for r in mine], "o-", ms=3, color="C0", label="sim mean")
+        ax.plot(x, [r["optimum"] for r in mine], ls="--", lw=0.8, color="grey", label="oracle")
+        em = [r for r in mine if r["emulated_makespan"] is not None]
+        if em:
+            ax.plot([r["rho"] for r in em], [r["emulated_makespan"] for r in em], "^", ms=7,
+                    color="C3", mfc="none", label="async emulated")  # fmt: skip
+        ax.set_title(lines[i], fontsize=10)
+        ax.set_xlabel("round trip / tick period (rho)", fontsize=8)
+        ax.set_ylabel("makespan (ticks)", fontsize=8)
+        ax.tick_params(labelsize=8)
+        ax.set_ylim(bottom=0)
+        ax.grid(True, alpha=0.3)
+    handles, names = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=len(names), fontsize=8, frameon=False)
+    title = f"Makespan against latency: {label}; sim at L + A = rho to the nearest tick"
+    fig.suptitle(_wrap(title, 4.6 * cols - 0.4, 10), fontsize=10)
+    written = [_save(fig, out_dir / "latency.png")]
+    if any(r["staleness_mean"] is not None for r in rows):
+        written.append(_staleness_figure(plt, rows, out_dir, label))
+    return written
+
+
+def _staleness_figure(plt, rows, out_dir: Path, label: str) -> Path:
+    from orchestrator.analysis.plots import _save, _wrap
+
+    fig, ax = plt.subplots(figsize=(5.6, 4.4))
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.86, bottom=0.24)
+    top = max(r["rho"] for r in rows)
+    grid = [top * i / 200 for i in range(201)]
+    ax.plot(grid, grid, color="grey", lw=0.8, ls=":", label="rho")
+    ax.step(grid, [lag_ticks(g) for g in grid], where="post", color="black", lw=1.2,
+            label="mapping L + A")  # fmt: skip
+    for i, line in enumerate(_lines(rows)):
+        mine = [r for r in _of(rows, line) if r["staleness_mean"] is not None]
+        shift = (i - 1.5) * 0.03
+        ax.plot([r["rho"] + shift for r in mine], [r["staleness_mean"] for r in mine], "o",
+                ms=4, color=f"C{i}", label=f"{line} mean")  # fmt: skip
+        ax.plot([r["rho"] + shift for r in mine], [r["staleness_p90"] for r in mine], "_",
+                ms=9, color=f"C{i}")  # fmt: skip
+    ax.set_xlabel("round trip / tick period (rho)", fontsize=8)
+    ax.set_ylabel("work staleness (ticks); bars: p90", fontsize=8)
+    ax.tick_params(labelsize=8)
+    ax.grid(True, alpha=0.3)
+    handles, names = ax.get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.suptitle(_wrap(f"Staleness measured in async emulation: {label}", 5.2, 10), fontsize=10)
+    return _save(fig, out_dir / "latency-staleness.png")
+
+
+def _num(v, fmt: str = ".1f") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def _interval(lo, hi) -> str:
+    return "-" if lo is None else f"[{lo:.1f}, {hi:.1f}]"
+
+
+def report(rows: Sequence[dict], header: dict, figures: Sequence[Path]) -> str:
+    lines = [
+        "# Makespan against latency",
+        "",
+        f"Command: `{header['command']}`  ",
+        f"{header['robots']} robots, loads {header['loads']}, {header['runs']} simulator "
+        f"repetitions per cell (seed {header['seed']} + r)"
+        + (
+            f", {header['emulate_runs']} emulated per emulated cell"
+            if header["emulate_runs"]
+            else ""
+        )
+        + f"; wall time {header['wall_s']:.1f} s.",
+        "",
+        "rho is the round trip over the tick period. The simulator runs the lag model at "
+        "obs_lag + act_lag = rho to the nearest whole tick, halves up (docs/model.md, "
+        '"Latency"); the emulator runs asynchronously at '
+        f"`--tick-ms {header['tick_ms']:g} --delay-ms rho*T/2` (each direction, no jitter) and "
+        "its log gives the staleness of the work (ticks between the observation a robot's "
+        "commitment was decided on and the tick it worked on it). *Matched* lags are the whole "
+        "ticks nearest the emulated run's mean staleness. An emulated makespan is *inside* when "
+        "it falls in the simulator's 95% prediction interval for the mean of as many runs.",
+        "",
+        "## Simulator and emulator",
+        "",
+        "| algorithm/rule | rho | L, A | sim makespan [95% CI] | emulated | staleness mean / p90 "
+        "| inside (mapped) | matched L+A: sim [95% PI] | inside (matched) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for line in _lines(rows):
+        for r in _of(rows, line):
+            sim = f"{r['makespan_mean']:.1f} {_interval(r['makespan_ci95_lo'], r['makespan_ci95_hi'])}"
+            emu = _num(r["emulated_makespan"])
+            if r["emulated_makespan"] is not None and r["emulated_cleared"] < 1:
+                emu += " (not all cleared)"
+            stale = "-"
+            if r["staleness_mean"] is not None:
+                stale = f"{r['staleness_mean']:.2f} / {r['staleness_p90']:g}"
+            yes = {None: "-", True: "yes", False: "**no**"}
+            matched = "-"
+            if r["matched_lag"] is not None:
+                matched = (f"{r['matched_lag']}: {r['matched_makespan_mean']:.1f} "
+                           f"{_interval(r['matched_pi95_lo'], r['matched_pi95_hi'])}")  # fmt: skip
+            lines.append(
+                f"| {line} | {r['rho']:g} | {r['obs_lag']}, {r['act_lag']} | {sim} | {emu} "
+                f"| {stale} | {yes[r['inside_mapped']]} | {matched} | {yes[r['inside_matched']]} |"
+            )
+    lines += _verdicts(rows)
+    lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures]
+    lines += ["", "The numbers behind every point: `results.csv`.", ""]
+    return "\n".join(lines)
+
+
+def _verdicts(rows: Sequence[dict]) -> list[str]:
+    emulated = [r for r in rows if r["emulated_makespan"] is not None]
+    if not emulated:
+        return []
+    mapped = sum(bool(r["inside_mapped"]) for r in emulated)
+    matched = sum(bool(r["inside_matched"]) for r in emulated)
+    same = sum(r["matched_lag"] == r["obs_lag"] + r["act_lag"] for r in emulated)
+    ticks = [r["emulated_tick_ms"] for r in emulated if r["emulated_tick_ms"]]
+    out = [
+        "",
+        "## Emulated against the lag model",
+        "",
+        f"- {len(emulated)} emulated cells: {mapped} inside the simulator's interval at the "
+        f"mapped lags, {matched} at the matched lags; the measured staleness rounds to the "
+        f"mapped L + A in {same} of them.",
+    ]
+    if ticks:
+        out.append(
+            f"- The emulator's measured tick period: {min(ticks):.1f} to {max(ticks):.1f} ms "
+            "(a tick lasts its period plus the environment's own work, so the round trip is a "
+            "little less than rho of its ticks)."
+        )
+    stuck = [r for r in emulated if r["staleness_max"] is not None
+             and r["staleness_max"] > 3 * (r["rho"] + 2)]  # fmt: skip
+    if stuck:
+        out.append(
+            "- Work far staler than the delay implies (max staleness > 3 (rho + 2) ticks), so "
+            "some robots stopped deciding: "
+            + ", ".join(
+                f"{r['algorithm']}/{r['selection']} rho {r['rho']:g} (max {r['staleness_max']})"
+                for r in stuck
+            )  # fmt: skip
+            + "."
+        )
+    return out
