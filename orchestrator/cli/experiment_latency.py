@@ -14,6 +14,7 @@ from typing import Annotated
 import typer
 
 from orchestrator.cli.experiment import _names, _policies, app
+from orchestrator.cli.options import parse_loads
 from orchestrator.experiments import latency as lx
 
 
@@ -43,6 +44,9 @@ def latency(
     robots: Annotated[int, typer.Option(min=1, help="Robots N.")] = 30,
     seed: Annotated[int, typer.Option(min=0, help="Repetition r uses seed + r.")] = 0,
     max_ticks: Annotated[int, typer.Option(min=1, help="Stop a run that has not cleared.")] = 3000,
+    loads: Annotated[
+        str, typer.Option(help="Initial loads per task, comma-separated integers >= 0.")
+    ] = "100,200,300,400",
     levels: Annotated[
         str,
         typer.Option(help=f"Round trip / tick period rho, each in [0, {lx.MAX_RHO:g}]."),
@@ -94,6 +98,7 @@ def latency(
         runs=runs,
         seed=seed,
         max_ticks=max_ticks,
+        loads=parse_loads(loads),
         tick_ms=tick_ms,
         emulate_levels=emulated,
         emulate_runs=emulate_runs,

@@ -30,19 +30,35 @@ def _of(rows: Sequence[dict], line: str) -> list[dict]:
 
 
 def write_figures(rows: Sequence[dict], out_dir: Path, label: str) -> list[Path]:
-    """latency.png: a panel per algorithm/rule, makespan against rho, the simulator's mean with
-    its 95% CI (dark band) and 95% prediction interval of one run (light band) at the mapped
-    lags, the emulated runs as triangles; latency-staleness.png (with --emulate): the
-    staleness the emulator measured against rho, and the mapping's L + A."""
-    from orchestrator.analysis.plots import _pyplot, _save, _wrap
+    """latency.png (makespan_figure) and, with emulated cells, latency-staleness.png
+    (staleness_figure)."""
+    from orchestrator.analysis.plots import _save
+
+    written = [_save(makespan_figure(rows, label), out_dir / "latency.png")]
+    if any(r["staleness_mean"] is not None for r in rows):
+        written.append(_save(staleness_figure(rows, label), out_dir / "latency-staleness.png"))
+    return written
+
+
+def makespan_figure(rows: Sequence[dict], label: str):
+    """A panel per algorithm/rule, makespan against rho: the simulator's mean with its 95% CI
+    (dark band) and the 95% prediction interval of one run (light band) at the mapped lags,
+    the oracle's makespan (dashed), the emulated runs as triangles."""
+    from orchestrator.analysis.plots import _pyplot, _wrap
 
     plt = _pyplot()
     lines = _lines(rows)
     cols = min(2, len(lines))
     nrows = (len(lines) + cols - 1) // cols
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.3 * nrows + 0.9), squeeze=False)
-    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.75 / (3.3 * nrows + 0.9),
-                        bottom=0.55 / (3.3 * nrows + 0.9) + 0.06, hspace=0.45, wspace=0.25)  # fmt: skip
+    width, legend_rows = 4.6 * cols, 2 if cols == 1 else 1
+    title = f"Makespan against latency: {label}; sim at L + A = rho to the nearest tick"
+    title = _wrap(title, width - 0.4, 10)
+    top_in = 0.3 + 0.18 * title.count("\n") + 0.35
+    bottom_in = 0.55 + 0.22 * legend_rows
+    height = 3.0 * nrows + top_in + bottom_in
+    fig, axes = plt.subplots(nrows, cols, figsize=(width, height), squeeze=False)
+    fig.subplots_adjust(left=0.62 / width, right=1 - 0.15 / width, top=1 - top_in / height,
+                        bottom=bottom_in / height, hspace=0.55, wspace=0.28)  # fmt: skip
     for i, ax in enumerate(axes.flat):
         if i >= len(lines):
             ax.set_visible(False)
@@ -56,9 +72,8 @@ def write_figures(rows: Sequence[dict], out_dir: Path, label: str) -> list[Path]
         ax.plot(x, [r["makespan_mean"] for r in mine], "o-", ms=3, color="C0", label="sim mean")
         ax.plot(x, [r["optimum"] for r in mine], ls="--", lw=0.8, color="grey", label="oracle")
         em = [r for r in mine if r["emulated_makespan"] is not None]
-        if em:
-            ax.plot([r["rho"] for r in em], [r["emulated_makespan"] for r in em], "^", ms=7,
-                    color="C3", mfc="none", label="async emulated")  # fmt: skip
+        ax.plot([r["rho"] for r in em], [r["emulated_makespan"] for r in em], "^", ms=7,
+                color="C3", mfc="none", label="async emulated")  # fmt: skip
         ax.set_title(lines[i], fontsize=10)
         ax.set_xlabel("round trip / tick period (rho)", fontsize=8)
         ax.set_ylabel("makespan (ticks)", fontsize=8)
@@ -66,28 +81,29 @@ def write_figures(rows: Sequence[dict], out_dir: Path, label: str) -> list[Path]
         ax.set_ylim(bottom=0)
         ax.grid(True, alpha=0.3)
     handles, names = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=len(names), fontsize=8, frameon=False)
-    title = f"Makespan against latency: {label}; sim at L + A = rho to the nearest tick"
-    fig.suptitle(_wrap(title, 4.6 * cols - 0.4, 10), fontsize=10)
-    written = [_save(fig, out_dir / "latency.png")]
-    if any(r["staleness_mean"] is not None for r in rows):
-        written.append(_staleness_figure(plt, rows, out_dir, label))
-    return written
+    ncol = (len(names) + legend_rows - 1) // legend_rows
+    fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    return fig
 
 
-def _staleness_figure(plt, rows, out_dir: Path, label: str) -> Path:
-    from orchestrator.analysis.plots import _save, _wrap
+def staleness_figure(rows: Sequence[dict], label: str):
+    """The staleness of the work the emulator measured (mean, p90 as a bar) against rho, with
+    the mapping's L + A and the line staleness = rho."""
+    from orchestrator.analysis.plots import _pyplot, _wrap
 
-    fig, ax = plt.subplots(figsize=(5.6, 4.4))
-    fig.subplots_adjust(left=0.12, right=0.97, top=0.86, bottom=0.24)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.6))
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.85, bottom=0.3)
     top = max(r["rho"] for r in rows)
     grid = [top * i / 200 for i in range(201)]
     ax.plot(grid, grid, color="grey", lw=0.8, ls=":", label="rho")
     ax.step(grid, [lag_ticks(g) for g in grid], where="post", color="black", lw=1.2,
             label="mapping L + A")  # fmt: skip
-    for i, line in enumerate(_lines(rows)):
+    lines = _lines(rows)
+    for i, line in enumerate(lines):
         mine = [r for r in _of(rows, line) if r["staleness_mean"] is not None]
-        shift = (i - 1.5) * 0.03
+        shift = (i - (len(lines) - 1) / 2) * 0.04
         ax.plot([r["rho"] + shift for r in mine], [r["staleness_mean"] for r in mine], "o",
                 ms=4, color=f"C{i}", label=f"{line} mean")  # fmt: skip
         ax.plot([r["rho"] + shift for r in mine], [r["staleness_p90"] for r in mine], "_",
@@ -97,9 +113,9 @@ def _staleness_figure(plt, rows, out_dir: Path, label: str) -> Path:
     ax.tick_params(labelsize=8)
     ax.grid(True, alpha=0.3)
     handles, names = ax.get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.legend(handles, names, loc="lower center", ncol=2, fontsize=7, frameon=False)
     fig.suptitle(_wrap(f"Staleness measured in async emulation: {label}", 5.2, 10), fontsize=10)
-    return _save(fig, out_dir / "latency-staleness.png")
+    return fig
 
 
 def _num(v, fmt: str = ".1f") -> str:

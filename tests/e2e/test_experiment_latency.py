@@ -1,0 +1,97 @@
+"""`swarm experiment latency`: a small grid through the real command, the simulator's cells
+checked against `swarm sim` with the mapped lags, one level emulated asynchronously with its
+staleness read back from the log."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from environment.timing import Timing
+from environment.world import WorldParams
+from orchestrator.analysis.runlog import read_run
+from orchestrator.analysis.staleness import work_staleness
+from orchestrator.config import RunConfig
+from orchestrator.experiments.latency import lags
+from orchestrator.sim import simulate
+
+pytestmark = pytest.mark.slow
+GRID = ("--robots", "4", "--loads", "20,30,40", "--runs", "2", "--seed", "5")
+
+
+def test_a_small_latency_grid_matches_swarm_sim_and_emulates_a_level(swarm, tmp_path):
+    out = tmp_path / "latency"
+    done = swarm.run(
+        *("experiment", "latency", "--out", str(out), *GRID, "--levels", "0,1,3"),
+        *("--algorithms", "threshold,automata", "--selections", "max", "--emulate"),
+        *("--emulate-levels", "1", "--tick-ms", "20"),
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result["cells"] == 6 and result["emulated"] == 2 and result["errors"] == []
+    rows = list(csv.DictReader((out / "results.csv").read_text().splitlines()))
+    assert len(rows) == 6
+    by = {(r["algorithm"], float(r["rho"])): r for r in rows}
+    for (algorithm, rho), r in by.items():
+        obs_lag, act_lag = lags(rho)
+        assert (int(r["obs_lag"]), int(r["act_lag"])) == (obs_lag, act_lag)
+        assert float(r["one_way_ms"]) == rho * 10
+        makespans = []
+        for rep in range(2):  # repetition r: seed 5 + r with the mapped lags, as `swarm sim`
+            world = WorldParams(loads=(20, 30, 40), max_ticks=3000)
+            cfg = RunConfig.of(algorithm, {"selection": "max"}, world=world, robots=4,
+                               seed=5 + rep, timing=Timing(obs_lag, act_lag))  # fmt: skip
+            makespans.append(float(simulate(cfg).makespan[0]))
+        assert float(r["makespan_mean"]) == pytest.approx(sum(makespans) / 2), (algorithm, rho)
+        if (algorithm, rho) == ("automata", 3.0):  # and through the command line, once
+            sim = swarm.run(
+                *("sim", "--algorithm", algorithm, "--selection", "max", "--runs", "1"),
+                *("--robots", "4", "--loads", "20,30,40", "--seed", "6"),
+                *("--obs-lag", str(obs_lag), "--act-lag", str(act_lag), "--json"),
+                *("--max-ticks", "3000"),
+            )
+            assert sim.returncode == 0, sim.stderr
+            assert json.loads(sim.stdout)["makespan"]["mean"] == makespans[1]
+        lo, hi = float(r["makespan_ci95_lo"]), float(r["makespan_ci95_hi"])
+        assert float(r["makespan_pi95_lo"]) <= lo <= float(r["makespan_mean"]) <= hi
+        emulated = rho == 1
+        assert bool(r["emulated_makespan"]) == bool(r["staleness_mean"]) == emulated, r
+    for algorithm in ("threshold", "automata"):
+        r = by[(algorithm, 1.0)]
+        # its staleness is the log's: every choice came back 2 x 10 ms after its observation
+        # was sent, past the close of that observation's tick, so no work is fresher than 1
+        path = out / "logs" / f"{algorithm}-max-rho1-r0.mcap"
+        run = read_run(path)
+        ticks = int(float(r["emulated_makespan"]))
+        stale = work_staleness(run, ticks)
+        assert run.config.timing.obs_lag == run.config.timing.act_lag == 0
+        assert float(r["staleness_mean"]) == pytest.approx(stale["mean"], rel=1e-5)
+        assert float(r["staleness_p90"]) == stale["p90"] and stale["hist"][0][0] >= 1
+        assert int(r["matched_lag"]) == int(stale["mean"] + 0.5)
+        assert r["inside_mapped"] in ("True", "False") and r["inside_matched"] in ("True", "False")
+    report = (out / "REPORT.md").read_text()
+    assert "| threshold/max | 3 | 1, 2 |" in report and "2 emulated cells:" in report
+    for name in ("latency.png", "latency-staleness.png"):
+        assert (out / name).stat().st_size > 10_000 and f"]({name})" in report
+    assert not swarm.leftovers()
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--levels", "0,6"], "--levels"),
+        (["--levels", "1,fast"], "--levels"),
+        (["--emulate", "--levels", "0,1", "--emulate-levels", "2"], "--emulate-levels"),
+        (["--emulate-levels", "1"], "needs --emulate"),
+    ],
+)
+def test_a_bad_value_is_one_line_exit_2(swarm, tmp_path, args, needle):
+    done = swarm.run("experiment", "latency", "--out", str(tmp_path / "x"), *args, timeout=60)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert needle in lines[0] and lines[0].startswith("swarm: error:"), lines
+    assert not (tmp_path / "x").exists()

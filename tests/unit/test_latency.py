@@ -1,0 +1,135 @@
+"""The latency experiment's mapping rho -> (obs_lag, act_lag), its interval, and its figures."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from environment.timing import Timing
+from environment.world import WorldParams
+from orchestrator.config import RunConfig
+from orchestrator.experiments import latency as lx
+from orchestrator.sim import simulate_many
+from orchestrator.stats import summarize
+
+
+@pytest.mark.parametrize(
+    "rho,ticks",
+    [(0, 0), (0.49, 0), (0.5, 1), (1, 1), (1.49, 1), (1.5, 2), (2, 2), (3, 3), (4.5, 5), (5, 5)],
+)
+def test_the_lag_model_gets_rho_to_the_nearest_tick_halves_up(rho, ticks):
+    assert lx.lag_ticks(rho) == ticks
+    obs_lag, act_lag = lx.lags(rho)
+    assert obs_lag + act_lag == ticks and obs_lag == ticks // 2 and 0 <= act_lag - obs_lag <= 1
+
+
+@pytest.mark.parametrize("rho", [-0.1, 5.01, math.nan, math.inf, "1", None])
+def test_a_rho_outside_the_axis_is_refused(rho):
+    with pytest.raises(ValueError, match="rho must be a number in"):
+        lx.lag_ticks(rho)
+
+
+def test_the_one_way_delay_is_half_the_round_trip():
+    assert lx.one_way_ms(0, 20) == 0 and lx.one_way_ms(1, 20) == 10 and lx.one_way_ms(5, 20) == 50
+
+
+@pytest.mark.parametrize("algorithm,selection", [("threshold", "random"), ("automata", "max")])
+def test_only_the_sum_of_the_lags_changes_a_run(algorithm, selection):
+    """What the mapping relies on: a decision on the observation of tick s takes effect at
+    s + L + A, with the feedback of s - 1, however L + A is split."""
+    world = WorldParams(loads=(30, 50, 70), max_ticks=600)
+    base = RunConfig.of(algorithm, {"selection": selection}, world=world, robots=8, runs=4, seed=3)
+    splits = [(4, 0), (2, 2), (1, 3), (0, 4)]
+    results = simulate_many([base.with_(timing=Timing(o, a)) for o, a in splits])
+    for r in results[1:]:
+        assert np.array_equal(r.makespan, results[0].makespan)
+    other = simulate_many([base.with_(timing=Timing(0, 3))])[0]
+    assert not np.array_equal(other.makespan, results[0].makespan)  # the sum does matter
+
+
+def test_the_plan_config_is_swarm_sim_with_the_mapped_lags():
+    plan = lx.LatencyPlan(robots=5, seed=7, loads=(10, 20))
+    cfg = plan.config("automata", "random", 3, 2)
+    assert cfg.seed == 9 and cfg.runs == 1 and cfg.robots == 5
+    assert (cfg.timing.obs_lag, cfg.timing.act_lag) == (1, 2)
+    assert cfg.timing.on_silence == "persist" and cfg.world.loads == (10, 20)
+
+
+def test_the_prediction_interval_is_wider_than_the_mean_s_and_narrows_with_more_runs():
+    x = np.array([40.0, 44, 47, 41, 52])
+    ci = summarize(x)["ci95"]
+    one, three = lx.prediction(x, 1), lx.prediction(x, 3)
+    assert one[0] < three[0] < ci[0] < ci[1] < three[1] < one[1]
+    half = 2.776 * x.std(ddof=1) * math.sqrt(1 / 5 + 1)
+    assert one == pytest.approx((x.mean() - half, x.mean() + half))
+    assert lx.prediction(np.array([40.0]), 1) == (40.0, 40.0)
+
+
+def test_matched_lags_round_the_measured_staleness_halves_up():
+    def run(mean):
+        return lx.Emulated(0, 40.0, 40, None if mean is None else {"mean": mean}, 21.0)
+
+    assert [run(m).matched for m in (0.0, 0.49, 0.5, 1.56, None)] == [0, 0, 1, 2, None]
+
+
+def _rows(lines, levels, emulated):
+    rows = []
+    for a, s in lines:
+        for rho in levels:
+            k = lx.lag_ticks(rho)
+            e = rho in emulated
+            rows.append(
+                {
+                    **dict.fromkeys(lx.COLUMNS),
+                    "algorithm": a, "selection": s, "rho": rho, "obs_lag": k // 2,
+                    "act_lag": k - k // 2, "makespan_mean": 40.0 + k, "makespan_ci95_lo": 38.0,
+                    "makespan_ci95_hi": 42.0 + k, "makespan_pi95_lo": 30.0,
+                    "makespan_pi95_hi": 50.0 + k, "optimum": 34.0,
+                    "emulated_makespan": 41.0 if e else None, "emulated_cleared": 1.0 if e else None,
+                    "staleness_mean": rho + 0.3 if e else None, "staleness_p90": k + 1 if e else None,
+                }
+            )  # fmt: skip
+    return rows
+
+
+@pytest.mark.parametrize("lines", [[("threshold", "max")], [("threshold", "max"), ("automata", "max"),
+                                   ("threshold", "random"), ("automata", "random")]])  # fmt: skip
+def test_the_figures_have_no_text_over_text(lines):
+    from orchestrator.analysis import plots
+    from orchestrator.experiments import latency_report as lr
+
+    rows = _rows(lines, lx.LEVELS, (0.0, 1.0, 5.0))
+    for fig in (
+        lr.makespan_figure(rows, "30 robots, 10 runs, T 20 ms"),
+        lr.staleness_figure(rows, "30 robots, 10 runs, T 20 ms"),
+    ):
+        assert plots.overlapping_text(fig) == []
+        plots._pyplot().close(fig)
+
+
+def test_the_report_says_which_emulated_cells_are_inside():
+    from orchestrator.experiments import latency_report as lr
+
+    rows = _rows([("threshold", "max")], (0.0, 1.0), (1.0,))
+    rows[1].update(inside_mapped=True, matched_lag=1, matched_makespan_mean=41.0,
+                   matched_pi95_lo=30.0, matched_pi95_hi=51.0, inside_matched=False,
+                   emulated_tick_ms=21.5, staleness_max=3)  # fmt: skip
+    header = {"command": "swarm experiment latency", "robots": 30, "loads": [1], "runs": 10,
+              "seed": 0, "tick_ms": 20.0, "emulate_runs": 1, "wall_s": 1.0}  # fmt: skip
+    text = lr.report(rows, header, [])
+    assert "| threshold/max | 1 | 0, 1 | 41.0 [38.0, 43.0] | 41.0 | 1.30 / 2 | yes |" in text
+    assert "| 1: 41.0 [30.0, 51.0] | **no** |" in text
+    assert "1 inside the simulator's interval at the mapped lags, 0 at the matched lags" in text
+
+
+@pytest.mark.parametrize("text", ["-1", "0,5.5", "1,fast", "nan", "inf", "", ","])
+def test_bad_levels_are_a_bad_parameter(text):
+    import typer
+
+    from orchestrator.cli.experiment_latency import _levels
+
+    with pytest.raises(typer.BadParameter, match="expected"):
+        _levels(text, "'--levels'")
+    assert _levels(" 2,0.5,2,0", "'--levels'") == (0.0, 0.5, 2.0)
