@@ -64,6 +64,20 @@ def one_way_ms(rho: float, tick_ms: float) -> float:
     return rho * tick_ms / 2
 
 
+def stalled_robots(choices: dict, robots: int, ticks: int, rho: float) -> int:
+    """Robots of an emulated run that stopped deciding: no counted choice decided on any of the
+    observations of its last 10 + 3 lag_ticks(rho) ticks (their work there is staler than any
+    delay of rho explains). ``choices``: RunLog.choices."""
+    from orchestrator.analysis.runlog import COUNTED
+
+    since = ticks - 10 - 3 * lag_ticks(rho)
+    if since <= 0:
+        return 0
+    newest = {r: max((c[0] for c in rows if c[2] in COUNTED), default=-1)
+              for r, rows in choices.items()}  # fmt: skip
+    return sum(newest.get(r, -1) < since for r in range(robots))
+
+
 def prediction(values: np.ndarray, m: int = 1) -> tuple[float, float]:
     """The 95% interval of the mean of ``m`` new runs, from the sample ``values`` (Student t:
     mean +- t s sqrt(1/n + 1/m)); the sample's single value twice for n = 1."""
@@ -132,6 +146,7 @@ class Emulated:
     ticks: int
     staleness: dict | None  # orchestrator.analysis.staleness.work_staleness
     tick_ms: float | None  # the tick period it measured: wall time / ticks
+    stalled: int = 0  # robots that stopped deciding (stalled_robots)
     error: str | None = None
 
     @property
@@ -263,14 +278,13 @@ def emulate_latency(
             ticks = int(summary["ticks"])
             cleared = bool(summary.get("cleared"))
             makespan = summary.get("makespan") if cleared else None
-            staleness = work_staleness(read_run(path), makespan or ticks)
+            run = read_run(path)
+            staleness = work_staleness(run, makespan or ticks)
             wall = summary.get("wall_s")
             tick_ms = 1000 * wall / ticks if wall else None
-            result.emulated.append(
-                Emulated(
-                    r, None if makespan is None else float(makespan), ticks, staleness, tick_ms
-                )
-            )
+            stalled = stalled_robots(run.choices, cfg.robots, ticks, cell.level)
+            done = None if makespan is None else float(makespan)
+            result.emulated.append(Emulated(r, done, ticks, staleness, tick_ms, stalled))
         matched = [e.matched for e in result.emulated if e.matched is not None]
         sims.need([(cell.algorithm, cell.selection, k) for k in matched])
         if progress:
@@ -297,7 +311,10 @@ def emulated_summary(result: Result, sims: Simulated) -> dict:
         "staleness_max": max(s["max"] for s in stale) if stale else None,
         "persisted_share": float(np.mean([s["persisted_share"] for s in stale])) if stale else None,
         "tick_ms": float(np.mean([e.tick_ms for e in runs if e.tick_ms])) if runs else None,
+        "stalled": sum(e.stalled for e in runs),
     }
+    if out["tick_ms"]:
+        out["rho_effective"] = cell.level * plan.tick_ms / out["tick_ms"]
     lo, hi = prediction(result.makespan, len(runs))
     out.update(mapped_lo=lo, mapped_hi=hi, inside_mapped=bool(lo <= mean <= hi))
     matched = None
@@ -309,6 +326,7 @@ def emulated_summary(result: Result, sims: Simulated) -> dict:
         lo, hi = prediction(values, len(runs))
         out.update(
             matched_mean=float(values.mean()),
+            matched_same_seed=float(values[: len(runs)].mean()),
             matched_lo=lo,
             matched_hi=hi,
             inside_matched=bool(lo <= mean <= hi),
@@ -342,6 +360,8 @@ def row(result: Result, sims: Simulated) -> dict:
         "emulated_makespan": e.get("makespan"),
         "emulated_cleared": e.get("cleared"),
         "emulated_tick_ms": e.get("tick_ms"),
+        "rho_effective": e.get("rho_effective"),
+        "stalled_robots": e.get("stalled"),
         "staleness_mean": e.get("staleness_mean"),
         "staleness_p90": e.get("staleness_p90"),
         "staleness_max": e.get("staleness_max"),
@@ -349,6 +369,7 @@ def row(result: Result, sims: Simulated) -> dict:
         "inside_mapped": e.get("inside_mapped"),
         "matched_lag": e.get("matched"),
         "matched_makespan_mean": e.get("matched_mean"),
+        "matched_same_seed": e.get("matched_same_seed"),
         "matched_pi95_lo": e.get("matched_lo"),
         "matched_pi95_hi": e.get("matched_hi"),
         "inside_matched": e.get("inside_matched"),
@@ -359,7 +380,7 @@ COLUMNS = (
     "algorithm", "selection", "rho", "tick_ms", "one_way_ms", "obs_lag", "act_lag", "runs",
     "cleared", "makespan_mean", "makespan_ci95_lo", "makespan_ci95_hi", "makespan_pi95_lo",
     "makespan_pi95_hi", "optimum", "emulated_runs", "emulated_makespan", "emulated_cleared",
-    "emulated_tick_ms", "staleness_mean", "staleness_p90", "staleness_max", "persisted_share",
-    "inside_mapped", "matched_lag", "matched_makespan_mean", "matched_pi95_lo",
-    "matched_pi95_hi", "inside_matched",
+    "emulated_tick_ms", "rho_effective", "stalled_robots", "staleness_mean", "staleness_p90",
+    "staleness_max", "persisted_share", "inside_mapped", "matched_lag", "matched_makespan_mean",
+    "matched_same_seed", "matched_pi95_lo", "matched_pi95_hi", "inside_matched",
 )  # fmt: skip

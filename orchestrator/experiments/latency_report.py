@@ -151,9 +151,10 @@ def report(rows: Sequence[dict], header: dict, figures: Sequence[Path]) -> str:
         "",
         "## Simulator and emulator",
         "",
-        "| algorithm/rule | rho | L, A | sim makespan [95% CI] | emulated | staleness mean / p90 "
-        "| inside (mapped) | matched L+A: sim [95% PI] | inside (matched) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| algorithm/rule | rho | L, A | sim makespan [95% CI] | emulated | rho measured "
+        "| staleness mean / p90 | inside (mapped) | matched L+A: sim [95% PI]; same seed "
+        "| inside (matched) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for line in _lines(rows):
         for r in _of(rows, line):
@@ -161,6 +162,8 @@ def report(rows: Sequence[dict], header: dict, figures: Sequence[Path]) -> str:
             emu = _num(r["emulated_makespan"])
             if r["emulated_makespan"] is not None and r["emulated_cleared"] < 1:
                 emu += " (not all cleared)"
+            if r["stalled_robots"]:
+                emu += f" ({r['stalled_robots']} robots stalled)"
             stale = "-"
             if r["staleness_mean"] is not None:
                 stale = f"{r['staleness_mean']:.2f} / {r['staleness_p90']:g}"
@@ -168,10 +171,11 @@ def report(rows: Sequence[dict], header: dict, figures: Sequence[Path]) -> str:
             matched = "-"
             if r["matched_lag"] is not None:
                 matched = (f"{r['matched_lag']}: {r['matched_makespan_mean']:.1f} "
-                           f"{_interval(r['matched_pi95_lo'], r['matched_pi95_hi'])}")  # fmt: skip
+                           f"{_interval(r['matched_pi95_lo'], r['matched_pi95_hi'])}; "
+                           f"{_num(r['matched_same_seed'])}")  # fmt: skip
             lines.append(
                 f"| {line} | {r['rho']:g} | {r['obs_lag']}, {r['act_lag']} | {sim} | {emu} "
-                f"| {stale} | {yes[r['inside_mapped']]} | {matched} | {yes[r['inside_matched']]} |"
+                f"| {_num(r['rho_effective'], '.2f')} | {stale} | {yes[r['inside_mapped']]} | {matched} | {yes[r['inside_matched']]} |"
             )
     lines += _verdicts(rows)
     lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures]
@@ -183,32 +187,33 @@ def _verdicts(rows: Sequence[dict]) -> list[str]:
     emulated = [r for r in rows if r["emulated_makespan"] is not None]
     if not emulated:
         return []
-    mapped = sum(bool(r["inside_mapped"]) for r in emulated)
-    matched = sum(bool(r["inside_matched"]) for r in emulated)
-    same = sum(r["matched_lag"] == r["obs_lag"] + r["act_lag"] for r in emulated)
+    clean = [r for r in emulated if not r["stalled_robots"]]
+    mapped = sum(bool(r["inside_mapped"]) for r in clean)
+    matched = sum(bool(r["inside_matched"]) for r in clean)
+    same = sum(r["matched_lag"] == r["obs_lag"] + r["act_lag"] for r in clean)
     ticks = [r["emulated_tick_ms"] for r in emulated if r["emulated_tick_ms"]]
     out = [
         "",
         "## Emulated against the lag model",
         "",
-        f"- {len(emulated)} emulated cells: {mapped} inside the simulator's interval at the "
-        f"mapped lags, {matched} at the matched lags; the measured staleness rounds to the "
-        f"mapped L + A in {same} of them.",
+        f"- {len(emulated)} emulated cells, {len(clean)} without stalled robots: of these "
+        f"{mapped} inside the simulator's interval at the mapped lags, {matched} at the matched "
+        f"lags; the measured staleness rounds to the mapped L + A in {same}.",
     ]
     if ticks:
         out.append(
-            f"- The emulator's measured tick period: {min(ticks):.1f} to {max(ticks):.1f} ms "
-            "(a tick lasts its period plus the environment's own work, so the round trip is a "
-            "little less than rho of its ticks)."
+            f"- The emulator's tick period (wall time / ticks): {min(ticks):.1f} to "
+            f"{max(ticks):.1f} ms. A tick lasts its period plus the environment's own work, so a "
+            "round trip of rho T is fewer ticks than rho (*rho measured* = rho T / that period)."
         )
-    stuck = [r for r in emulated if r["staleness_max"] is not None
-             and r["staleness_max"] > 3 * (r["rho"] + 2)]  # fmt: skip
+    stuck = [r for r in emulated if r["stalled_robots"]]
     if stuck:
         out.append(
-            "- Work far staler than the delay implies (max staleness > 3 (rho + 2) ticks), so "
-            "some robots stopped deciding: "
+            "- Robots that stopped deciding (no counted choice on the observations of the run's "
+            "last 10 + 3 (L + A) ticks; their work grows staler every tick), left out of the "
+            "counts above: "
             + ", ".join(
-                f"{r['algorithm']}/{r['selection']} rho {r['rho']:g} (max {r['staleness_max']})"
+                f"{r['algorithm']}/{r['selection']} rho {r['rho']:g}: {r['stalled_robots']}"
                 for r in stuck
             )  # fmt: skip
             + "."

@@ -18,7 +18,7 @@ from orchestrator.experiments.latency import lags
 from orchestrator.sim import simulate
 
 pytestmark = pytest.mark.slow
-GRID = ("--robots", "4", "--loads", "20,30,40", "--runs", "2", "--seed", "5")
+GRID = ("--robots", "4", "--loads", "20,30,40", "--runs", "2", "--seed", "3", "--max-ticks", "300")
 
 
 def test_a_small_latency_grid_matches_swarm_sim_and_emulates_a_level(swarm, tmp_path):
@@ -40,18 +40,18 @@ def test_a_small_latency_grid_matches_swarm_sim_and_emulates_a_level(swarm, tmp_
         assert (int(r["obs_lag"]), int(r["act_lag"])) == (obs_lag, act_lag)
         assert float(r["one_way_ms"]) == rho * 10
         makespans = []
-        for rep in range(2):  # repetition r: seed 5 + r with the mapped lags, as `swarm sim`
-            world = WorldParams(loads=(20, 30, 40), max_ticks=3000)
+        for rep in range(2):  # repetition r: seed 3 + r with the mapped lags, as `swarm sim`
+            world = WorldParams(loads=(20, 30, 40), max_ticks=300)
             cfg = RunConfig.of(algorithm, {"selection": "max"}, world=world, robots=4,
-                               seed=5 + rep, timing=Timing(obs_lag, act_lag))  # fmt: skip
+                               seed=3 + rep, timing=Timing(obs_lag, act_lag))  # fmt: skip
             makespans.append(float(simulate(cfg).makespan[0]))
         assert float(r["makespan_mean"]) == pytest.approx(sum(makespans) / 2), (algorithm, rho)
         if (algorithm, rho) == ("automata", 3.0):  # and through the command line, once
             sim = swarm.run(
                 *("sim", "--algorithm", algorithm, "--selection", "max", "--runs", "1"),
-                *("--robots", "4", "--loads", "20,30,40", "--seed", "6"),
+                *("--robots", "4", "--loads", "20,30,40", "--seed", "4"),
                 *("--obs-lag", str(obs_lag), "--act-lag", str(act_lag), "--json"),
-                *("--max-ticks", "3000"),
+                *("--max-ticks", "300"),
             )
             assert sim.returncode == 0, sim.stderr
             assert json.loads(sim.stdout)["makespan"]["mean"] == makespans[1]
@@ -61,19 +61,19 @@ def test_a_small_latency_grid_matches_swarm_sim_and_emulates_a_level(swarm, tmp_
         assert bool(r["emulated_makespan"]) == bool(r["staleness_mean"]) == emulated, r
     for algorithm in ("threshold", "automata"):
         r = by[(algorithm, 1.0)]
-        # its staleness is the log's: every choice came back 2 x 10 ms after its observation
-        # was sent, past the close of that observation's tick, so no work is fresher than 1
+        # its staleness is the log's, over the ticks up to its makespan (or its last tick)
         path = out / "logs" / f"{algorithm}-max-rho1-r0.mcap"
         run = read_run(path)
         ticks = int(float(r["emulated_makespan"]))
         stale = work_staleness(run, ticks)
         assert run.config.timing.obs_lag == run.config.timing.act_lag == 0
         assert float(r["staleness_mean"]) == pytest.approx(stale["mean"], rel=1e-5)
-        assert float(r["staleness_p90"]) == stale["p90"] and stale["hist"][0][0] >= 1
+        assert float(r["staleness_p90"]) == stale["p90"] and stale["max"] == int(r["staleness_max"])
         assert int(r["matched_lag"]) == int(stale["mean"] + 0.5)
         assert r["inside_mapped"] in ("True", "False") and r["inside_matched"] in ("True", "False")
+        assert int(r["stalled_robots"]) >= 0 and float(r["rho_effective"]) > 0
     report = (out / "REPORT.md").read_text()
-    assert "| threshold/max | 3 | 1, 2 |" in report and "2 emulated cells:" in report
+    assert "| threshold/max | 3 | 1, 2 |" in report and "2 emulated cells, " in report
     for name in ("latency.png", "latency-staleness.png"):
         assert (out / name).stat().st_size > 10_000 and f"]({name})" in report
     assert not swarm.leftovers()

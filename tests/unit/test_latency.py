@@ -35,7 +35,7 @@ def test_the_one_way_delay_is_half_the_round_trip():
     assert lx.one_way_ms(0, 20) == 0 and lx.one_way_ms(1, 20) == 10 and lx.one_way_ms(5, 20) == 50
 
 
-@pytest.mark.parametrize("algorithm,selection", [("threshold", "random"), ("automata", "max")])
+@pytest.mark.parametrize("algorithm,selection", [("threshold", "max"), ("automata", "random")])
 def test_only_the_sum_of_the_lags_changes_a_run(algorithm, selection):
     """What the mapping relies on: a decision on the observation of tick s takes effect at
     s + L + A, with the feedback of s - 1, however L + A is split."""
@@ -114,14 +114,33 @@ def test_the_report_says_which_emulated_cells_are_inside():
 
     rows = _rows([("threshold", "max")], (0.0, 1.0), (1.0,))
     rows[1].update(inside_mapped=True, matched_lag=1, matched_makespan_mean=41.0,
+                   matched_same_seed=40.0, rho_effective=0.93, stalled_robots=0,
                    matched_pi95_lo=30.0, matched_pi95_hi=51.0, inside_matched=False,
                    emulated_tick_ms=21.5, staleness_max=3)  # fmt: skip
     header = {"command": "swarm experiment latency", "robots": 30, "loads": [1], "runs": 10,
               "seed": 0, "tick_ms": 20.0, "emulate_runs": 1, "wall_s": 1.0}  # fmt: skip
     text = lr.report(rows, header, [])
-    assert "| threshold/max | 1 | 0, 1 | 41.0 [38.0, 43.0] | 41.0 | 1.30 / 2 | yes |" in text
-    assert "| 1: 41.0 [30.0, 51.0] | **no** |" in text
-    assert "1 inside the simulator's interval at the mapped lags, 0 at the matched lags" in text
+    assert "| threshold/max | 1 | 0, 1 | 41.0 [38.0, 43.0] | 41.0 | 0.93 | 1.30 / 2 | yes |" in text
+    assert "| 1: 41.0 [30.0, 51.0]; 40.0 | **no** |" in text
+    assert (
+        "1 without stalled robots: of these 1 inside the simulator's interval at the mapped "
+        "lags, 0 at the matched lags" in text
+    )
+    assert "stopped deciding" not in text
+    rows[1]["stalled_robots"] = 2
+    text = lr.report(rows, header, [])
+    assert "| 41.0 (2 robots stalled) |" in text and "threshold/max rho 1: 2." in text
+    assert "0 without stalled robots: of these 0 inside" in text
+
+
+def test_a_robot_that_stopped_deciding_is_stalled():
+    # (decided tick, task, status, counted tick); 40 ticks at rho 1: since tick 40 - 10 - 3 = 27
+    fresh = [(t, 0, "late", t + 1) for t in range(39)]
+    stopped = [(t, 0, "late", t + 1) for t in range(26)]
+    dropped = stopped + [(30, 0, "dropped", 31)]
+    choices = {0: fresh, 1: stopped, 2: dropped, 3: fresh[:28]}
+    assert lx.stalled_robots(choices, 5, 40, 1.0) == 3  # 1, 2 and 4 (never heard)
+    assert lx.stalled_robots(choices, 4, 12, 1.0) == 0  # too short a run to tell
 
 
 @pytest.mark.parametrize("text", ["-1", "0,5.5", "1,fast", "nan", "inf", "", ","])
