@@ -10,9 +10,10 @@ its work at tick t was decided on the observation of tick t - (L + A), and only
 the sum L + A changes a run (the split moves when a robot decides, not what it
 knows; ``tests/unit/test_latency.py``). The mapping (docs/model.md, "Latency"):
 ``L + A = lag_ticks(rho) = floor(rho + 1/2)``, rho to the nearest tick, halves
-up, which is the mean staleness the emulator measures (a round trip of rho
-ticks plus about a third of a tick of processing, on 2 cores), split
-``L = (L + A) // 2`` to the observation and the rest to the choice.
+up (between floor(rho), no processing time, and ceil(rho), processing that
+always crosses a tick boundary: the emulator measures a mean staleness in
+between), split ``L = (L + A) // 2`` to the observation and the rest to the
+choice.
 
 Every cell (algorithm, rule, level) is simulated ``runs`` times (repetition r:
 seed + r) at its mapped lags. ``--emulate`` runs ``emulate_runs`` repetitions
