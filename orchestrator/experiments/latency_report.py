@@ -89,7 +89,7 @@ def makespan_figure(rows: Sequence[dict], label: str):
 
 def staleness_figure(rows: Sequence[dict], label: str):
     """The staleness of the work the emulator measured (mean, p90 as a bar) against rho, with
-    the mapping's L + A and the line staleness = rho."""
+    the mapping's L + A and the line staleness = rho; a run with stalled robots as an x."""
     from orchestrator.analysis.plots import _pyplot, _wrap
 
     plt = _pyplot()
@@ -100,14 +100,22 @@ def staleness_figure(rows: Sequence[dict], label: str):
     ax.plot(grid, grid, color="grey", lw=0.8, ls=":", label="rho")
     ax.step(grid, [lag_ticks(g) for g in grid], where="post", color="black", lw=1.2,
             label="mapping L + A")  # fmt: skip
+    ceiling = top + 2.5  # a run with stalled robots is far off this scale: an x at the top
     lines = _lines(rows)
     for i, line in enumerate(lines):
         mine = [r for r in _of(rows, line) if r["staleness_mean"] is not None]
         shift = (i - (len(lines) - 1) / 2) * 0.04
-        ax.plot([r["rho"] + shift for r in mine], [r["staleness_mean"] for r in mine], "o",
+        ok = [r for r in mine if not r["stalled_robots"]]
+        ax.plot([r["rho"] + shift for r in ok], [r["staleness_mean"] for r in ok], "o",
                 ms=4, color=f"C{i}", label=f"{line} mean")  # fmt: skip
-        ax.plot([r["rho"] + shift for r in mine], [r["staleness_p90"] for r in mine], "_",
-                ms=9, color=f"C{i}")  # fmt: skip
+        ax.plot([r["rho"] + shift for r in ok], [min(r["staleness_p90"], ceiling) for r in ok],
+                "_", ms=9, color=f"C{i}")  # fmt: skip
+        bad = [r for r in mine if r["stalled_robots"]]
+        ax.plot([r["rho"] + shift for r in bad], [min(r["staleness_mean"], ceiling) for r in bad],
+                "x", ms=6, color=f"C{i}")  # fmt: skip
+    if any(r["stalled_robots"] for r in rows if r["staleness_mean"] is not None):
+        ax.plot([], [], "x", color="grey", label="stalled robots (at most the top)")
+    ax.set_ylim(-0.3, ceiling + 0.2)
     ax.set_xlabel("round trip / tick period (rho)", fontsize=8)
     ax.set_ylabel("work staleness (ticks); bars: p90", fontsize=8)
     ax.tick_params(labelsize=8)

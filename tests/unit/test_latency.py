@@ -89,6 +89,7 @@ def _rows(lines, levels, emulated):
                     "makespan_pi95_hi": 50.0 + k, "optimum": 34.0,
                     "emulated_makespan": 41.0 if e else None, "emulated_cleared": 1.0 if e else None,
                     "staleness_mean": rho + 0.3 if e else None, "staleness_p90": k + 1 if e else None,
+                    "stalled_robots": 0 if e else None,
                 }
             )  # fmt: skip
     return rows
@@ -101,6 +102,7 @@ def test_the_figures_have_no_text_over_text(lines):
     from orchestrator.experiments import latency_report as lr
 
     rows = _rows(lines, lx.LEVELS, (0.0, 1.0, 5.0))
+    rows[-1].update(stalled_robots=7, staleness_mean=40.0, staleness_p90=80)  # off the scale
     for fig in (
         lr.makespan_figure(rows, "30 robots, 10 runs, T 20 ms"),
         lr.staleness_figure(rows, "30 robots, 10 runs, T 20 ms"),
