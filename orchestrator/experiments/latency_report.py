@@ -43,14 +43,15 @@ def write_figures(rows: Sequence[dict], out_dir: Path, label: str) -> list[Path]
 def makespan_figure(rows: Sequence[dict], label: str):
     """A panel per algorithm/rule, makespan against rho: the simulator's mean with its 95% CI
     (dark band) and the 95% prediction interval of one run (light band) at the mapped lags,
-    the oracle's makespan (dashed), the emulated runs as triangles."""
+    the oracle's makespan (dashed), the emulated runs as triangles (an x: robots stalled),
+    the simulator's run with the emulated run's seed at its matched lags as a +."""
     from orchestrator.analysis.plots import _pyplot, _wrap
 
     plt = _pyplot()
     lines = _lines(rows)
     cols = min(2, len(lines))
     nrows = (len(lines) + cols - 1) // cols
-    width, legend_rows = 4.6 * cols, 2 if cols == 1 else 1
+    width, legend_rows = 4.6 * cols, 3 if cols == 1 else 2
     title = f"Makespan against latency: {label}; sim at L + A = rho to the nearest tick"
     title = _wrap(title, width - 0.4, 10)
     top_in = 0.3 + 0.18 * title.count("\n") + 0.35
@@ -71,9 +72,15 @@ def makespan_figure(rows: Sequence[dict], label: str):
                         color="C0", alpha=0.3, lw=0, label="sim 95% CI, mean")  # fmt: skip
         ax.plot(x, [r["makespan_mean"] for r in mine], "o-", ms=3, color="C0", label="sim mean")
         ax.plot(x, [r["optimum"] for r in mine], ls="--", lw=0.8, color="grey", label="oracle")
-        em = [r for r in mine if r["emulated_makespan"] is not None]
+        em = [r for r in mine if r["emulated_makespan"] is not None and not r["stalled_robots"]]
         ax.plot([r["rho"] for r in em], [r["emulated_makespan"] for r in em], "^", ms=7,
                 color="C3", mfc="none", label="async emulated")  # fmt: skip
+        stuck = [r for r in mine if r["emulated_makespan"] is not None and r["stalled_robots"]]
+        ax.plot([r["rho"] for r in stuck], [r["emulated_makespan"] for r in stuck], "x", ms=7,
+                color="C3", label="emulated, robots stalled")  # fmt: skip
+        same = [r for r in mine if r["matched_same_seed"] is not None]
+        ax.plot([r["rho"] for r in same], [r["matched_same_seed"] for r in same], "+", ms=7,
+                color="black", label="sim, same seed, matched lags")  # fmt: skip
         ax.set_title(lines[i], fontsize=10)
         ax.set_xlabel("round trip / tick period (rho)", fontsize=8)
         ax.set_ylabel("makespan (ticks)", fontsize=8)
@@ -199,6 +206,9 @@ def _verdicts(rows: Sequence[dict]) -> list[str]:
     mapped = sum(bool(r["inside_mapped"]) for r in clean)
     matched = sum(bool(r["inside_matched"]) for r in clean)
     same = sum(r["matched_lag"] == r["obs_lag"] + r["act_lag"] for r in clean)
+    close = sum(r["matched_same_seed"] is not None
+                and abs(r["emulated_makespan"] - r["matched_same_seed"]) <= 0.05 * r["matched_same_seed"]
+                for r in clean)  # fmt: skip
     ticks = [r["emulated_tick_ms"] for r in emulated if r["emulated_tick_ms"]]
     out = [
         "",
@@ -207,6 +217,10 @@ def _verdicts(rows: Sequence[dict]) -> list[str]:
         f"- {len(emulated)} emulated cells, {len(clean)} without stalled robots: of these "
         f"{mapped} inside the simulator's interval at the mapped lags, {matched} at the matched "
         f"lags; the measured staleness rounds to the mapped L + A in {same}.",
+        f"- Within 5% of the simulator's run with the same seed at the matched lags: {close} of "
+        f"{len(clean)} (the emulator draws from the same streams, keyed by seed, robot and "
+        "tick, so where every robot's staleness is close to one value the emulated run stays "
+        "near that simulated trajectory).",
     ]
     if ticks:
         out.append(
