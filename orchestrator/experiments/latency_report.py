@@ -51,7 +51,7 @@ def makespan_figure(rows: Sequence[dict], label: str):
     lines = _lines(rows)
     cols = min(2, len(lines))
     nrows = (len(lines) + cols - 1) // cols
-    width, legend_rows = 4.6 * cols, 3 if cols == 1 else 2
+    width, legend_rows = 4.6 * cols, 4 if cols == 1 else 2
     title = f"Makespan against latency: {label}; sim at L + A = rho to the nearest tick"
     title = _wrap(title, width - 0.4, 10)
     top_in = 0.3 + 0.18 * title.count("\n") + 0.35
