@@ -87,7 +87,12 @@ def makespan_figure(rows: Sequence[dict], label: str):
         ax.tick_params(labelsize=8)
         ax.set_ylim(bottom=0)
         ax.grid(True, alpha=0.3)
-    handles, names = axes[0][0].get_legend_handles_labels()
+    keys: dict = {}  # the legend of every panel, without the markers no panel drew
+    for ax in axes.flat:
+        for handle, name in zip(*ax.get_legend_handles_labels(), strict=True):
+            if name not in keys and (not hasattr(handle, "get_xdata") or len(handle.get_xdata())):
+                keys[name] = handle
+    handles, names = list(keys.values()), list(keys)
     ncol = (len(names) + legend_rows - 1) // legend_rows
     fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=10)
