@@ -139,9 +139,10 @@ def latency(
         "emulate_runs": emulate_runs if emulate else 0,
         "wall_s": wall_s,
     }
-    (out / "REPORT.md").write_text(lr.report(rows, header, figures))
     errors = [f"{r.cell.line} rho {r.cell.level:g}: {e.error}" for r in results
               for e in r.emulated if e.error]  # fmt: skip
+    header["errors"] = errors
+    (out / "REPORT.md").write_text(lr.report(rows, header, figures))
     print(json.dumps({"out": str(out), "wall_s": wall_s, "cells": len(rows),
                       "emulated": sum(len(r.emulated) for r in results),
                       "errors": errors}))  # fmt: skip

@@ -274,7 +274,7 @@ def emulate_latency(
             )  # fmt: skip
             if summary.get("error") or not summary.get("ticks"):
                 why = summary.get("error") or "no ticks"
-                result.emulated.append(Emulated(r, None, 0, None, None, str(why)))
+                result.emulated.append(Emulated(r, None, 0, None, None, error=str(why)))
                 continue
             ticks = int(summary["ticks"])
             cleared = bool(summary.get("cleared"))

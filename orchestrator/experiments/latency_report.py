@@ -198,6 +198,9 @@ def report(rows: Sequence[dict], header: dict, figures: Sequence[Path]) -> str:
                 f"| {_num(r['rho_effective'], '.2f')} | {stale} | {yes[r['inside_mapped']]} | {matched} | {yes[r['inside_matched']]} |"
             )
     lines += _verdicts(rows)
+    if header.get("errors"):
+        lines += ["", "Emulated runs that failed (no data in their cells):", ""]
+        lines += [f"- {e}" for e in header["errors"]]
     lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures]
     lines += ["", "The numbers behind every point: `results.csv`.", ""]
     return "\n".join(lines)

@@ -154,3 +154,13 @@ def test_bad_levels_are_a_bad_parameter(text):
     with pytest.raises(typer.BadParameter, match="expected"):
         _levels(text, "'--levels'")
     assert _levels(" 2,0.5,2,0", "'--levels'") == (0.0, 0.5, 2.0)
+
+
+def test_a_failed_emulated_run_leaves_its_cell_without_emulated_data():
+    plan = lx.LatencyPlan(robots=4, runs=2, loads=(10, 20), algorithms=("threshold",),
+                          selections=("max",), levels=(1.0,))  # fmt: skip
+    results, sims = lx.simulate_latency(plan)
+    results[0].emulated.append(lx.Emulated(0, None, 0, None, None, error="did not start"))
+    assert lx.emulated_summary(results[0], sims) == {}
+    row = lx.row(results[0], sims)
+    assert row["emulated_makespan"] is None and row["emulated_runs"] == 0
