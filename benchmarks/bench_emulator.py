@@ -1,18 +1,32 @@
-"""Lockstep tick rate of a Zenoh hub with N robot processes: the floor, later the emulator.
+"""Lockstep tick rate of a Zenoh hub with N robot processes: the floors, and the emulator.
 
-The floor is a bare router-mode hub on tcp/127.0.0.1:<free port> and N do-nothing
-robot processes (clients). Each tick the hub publishes one small msgpack
-observation to every robot (`bench/<run>/robot/<id>/obs`) and waits for all N
-replies (`bench/<run>/robot/<id>/choice`) before the next tick. Whatever the real
-emulator adds on top of this is the cost of its own work.
+Measured side by side in one run, at each robot count (default 10, 30, 100, 300):
 
-    python benchmarks/bench_emulator.py --robots 10,30,100 --ticks 300
+- ``bare``: the bare-Zenoh floor script (``--bare-floor``, by default
+  benchmarks/zenoh_floor_bare.py, a copy of the one issue 11 measures against), run as
+  a subprocess: default Zenoh settings, no project code;
+- ``floor/<wait>``: the same lockstep through this project's bus layer
+  (``environment.bus``): a router-mode hub on tcp/127.0.0.1:<free port> and N do-nothing
+  robot processes; each tick the hub publishes one small msgpack observation to every
+  robot (``bench/<run>/robot/<id>/obs``) and waits for all N replies. ``timed``: robots
+  wait with a timed ``bus.drain`` (a pump thread hands each sample over); ``blocking``:
+  robots block in the channel, the hub in its own (woken by an ``Alarm``), as the
+  emulator's robots and environment do;
+- ``emulator``: the real ``swarm up --lockstep`` (the installed ``swarm`` command), with
+  its robots' memory (RSS and PSS).
+
+Each row has ticks/s, tick p50/p99, start-up (launch to first timed tick), and CPU per
+tick of the hub and of one robot in the steady state (robust when other work shares the
+machine, as ticks/s is not). Then the fractions: emulator / each floor.
+
+    python benchmarks/bench_emulator.py                               # 10,30,100,300
+    python benchmarks/bench_emulator.py --robots 30 --ticks 500
     python benchmarks/bench_emulator.py --robots 30 --measure emulator,emulator-pki  # --pki cost
 
-`measure_floor(robots, ticks) -> dict` and `measure_emulator(robots, ticks)`
-(the real `swarm up --lockstep`, plus its robots' memory) each hold one
-measurement, printed side by side with the emulator's fraction of the floor. The same file is the robot (`--floor-robot`), so a robot imports
-only the standard library, zenoh, msgpack and environment.bus.
+The same file is the floor robot (``--floor-robot``), so a robot imports only the
+standard library, zenoh, msgpack and environment.bus. Issue 11's standing swarm (item 1:
+run-to-run overhead, the emulated paper grid's wall time) adds its measures to MEASURES
+(see "Standing swarm" below).
 """
 
 from __future__ import annotations
@@ -20,6 +34,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -38,6 +54,9 @@ READY_TIMEOUT_S = 120.0
 STOP_GRACE_S = 5.0
 TASKS = 3
 ROBOT_WAITS = ("timed", "blocking")
+BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
+BARE_FLOOR = os.path.join(BENCH_DIR, "zenoh_floor_bare.py")  # a copy; --bare-floor for another
+BARE_TIMEOUT_S = 600.0
 
 
 class BenchError(Exception):
@@ -49,20 +68,24 @@ def measure_floor(
 ) -> dict:
     """Lockstep ticks/s of a bare hub and `robots` do-nothing robot processes.
 
-    `robot_wait` is how a robot waits for its obs: "timed" (`bus.drain` with a
-    timeout, as a robot that also watches for shutdown does) or "blocking"
-    (`bus.drain(..., None)`, one thread hand-over less per tick).
+    `robot_wait` is how both sides wait: "timed" (robots: `bus.drain` with a
+    timeout, as a robot that also watches for shutdown does; the hub too) or
+    "blocking" (`bus.drain(..., None)`, one thread hand-over less per message;
+    the hub is woken by an `Alarm` at its deadline, as the environment is).
     """
     if robots < 1 or ticks < 1 or warmup < 0:
         raise ValueError(f"need robots >= 1, ticks >= 1, warmup >= 0: {robots}, {ticks}, {warmup}")
     if robot_wait not in ROBOT_WAITS:
         raise ValueError(f"'robot_wait' must be one of {'|'.join(ROBOT_WAITS)}: {robot_wait!r}")
+    from environment.alarm import Alarm
+
     run = uuid.uuid4().hex[:8]
     hub_endpoint = bus.endpoint("127.0.0.1", bus.free_tcp_port())
     session = bus.open_session(bus.make_config("router", listen=[hub_endpoint]))
     children: list[subprocess.Popen] = []
     ready: set[int] = set()
     asked = False
+    alarm = None
     try:
         alive = bus.declare_liveliness_subscriber(session, f"bench/{run}/robot/*/alive")
         choices = bus.declare_fifo_subscriber(session, f"bench/{run}/robot/*/choice")
@@ -70,28 +93,67 @@ def measure_floor(
             bus.declare_reliable_publisher(session, f"bench/{run}/robot/{robot}/obs")
             for robot in range(robots)
         ]
+        if robot_wait == "blocking":  # a wake on the choices' own key space, as the hub's
+            alarm = Alarm(session, f"bench/{run}/robot/wake/choice")
         started = time.perf_counter()
         for robot in range(robots):
             with _sigint_deferred():  # a Ctrl-C inside Popen would lose track of the child
                 children.append(_spawn_floor_robot(hub_endpoint, run, robot, robot_wait))
         _wait_ready(alive, observations, children, ready)
-        startup_s = time.perf_counter() - started
         for tick in range(warmup):
-            _floor_tick(observations, choices, tick)
+            _floor_tick(observations, choices, tick, alarm)
+        startup_s = time.perf_counter() - started  # to the first timed tick, as the emulator's
         tick_s = []
         cpu_before = time.process_time()
+        robot_cpu = _cpu_s(children[0].pid)
         for tick in range(warmup, warmup + ticks):
             tick_started = time.perf_counter()
-            _floor_tick(observations, choices, tick)
+            _floor_tick(observations, choices, tick, alarm)
             tick_s.append(time.perf_counter() - tick_started)
         hub_cpu_s = time.process_time() - cpu_before
+        robot_cpu = _cpu_s(children[0].pid) - robot_cpu
         for publisher in observations:
             publisher.put(msgpack.packb({"stop": True}))
         asked = True
-        return _summary(f"floor/{robot_wait}", robots, tick_s, startup_s, hub_cpu_s)
+        row = _summary(f"floor/{robot_wait}", robots, tick_s, startup_s, hub_cpu_s)
+        row["hub_ms_tick"] = 1e3 * hub_cpu_s / ticks
+        row["robot_ms_tick"] = 1e3 * robot_cpu / ticks
+        return row
     finally:
+        if alarm is not None:
+            alarm.close()
         _stop_children(children, ready, asked=asked)
         session.close()
+
+
+def measure_bare(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS, script: str = BARE_FLOOR):
+    """The bare-Zenoh floor script (``python SCRIPT N TICKS``, which prints 'floor ticks/s: X')
+    run as a subprocess; its own warm-up (20 ticks) and readiness wait. Start-up is its
+    wall time less the timed ticks (spawning, imports, readiness, its 0.5 s pause)."""
+    started = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, script, str(robots), str(ticks)],
+        capture_output=True,
+        text=True,
+        timeout=BARE_TIMEOUT_S,
+        start_new_session=True,
+    )
+    wall_s = time.perf_counter() - started
+    found = re.search(r"floor ticks/s:\s*([0-9.]+)", done.stdout)
+    if done.returncode != 0 or found is None:
+        raise BenchError(f"{script} failed ({done.returncode}): {done.stderr.strip()[-300:]}")
+    rate = float(found.group(1))
+    nan = float("nan")
+    return {
+        "measure": "bare",
+        "robots": robots,
+        "ticks": ticks,
+        "ticks_per_s": rate,
+        "tick_p50_ms": nan,
+        "tick_p99_ms": nan,
+        "startup_s": wall_s - (ticks + 20) / rate,
+        "hub_cpu_s": nan,
+    }
 
 
 def measure_emulator(
@@ -118,9 +180,7 @@ def measure_emulator(
     load = robots * total
     tmp = tempfile.mkdtemp(prefix="bench-emulator-")
     cmd = [
-        sys.executable,
-        "-m",
-        "orchestrator.cli",
+        *_swarm_command(),
         "up",
         "--robots",
         str(robots),
@@ -147,20 +207,27 @@ def measure_emulator(
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
     memory: dict[int, tuple[float, float]] = {}
     env_cpu_s = 0.0
+    cpu_samples: list[tuple[int, float, float]] = []  # (time, hub CPU, one robot's CPU)
     try:
         env_pid, robot_pids = None, []
+        memory_at = 0.0
         while proc.poll() is None:
-            # scanning /proc costs CPU the run needs: only until every robot is found, then
-            # a light look at the same processes once a second
-            if env_pid is None or len(robot_pids) < robots:
+            # scanning /proc costs CPU the run needs: only until every robot is found; then
+            # each robot's memory once a second, and two CPU counters every 0.1 s
+            complete = env_pid is not None and len(robot_pids) >= robots
+            if not complete:
                 env_pid, robot_pids = _emulator_processes(proc.pid)
-            for pid in robot_pids:
-                rss, pss = _memory_mb(pid)
-                if rss:
-                    memory[pid] = max(memory.get(pid, (0.0, 0.0)), (rss, pss))
+            if time.monotonic() >= memory_at:
+                memory_at = time.monotonic() + 1.0
+                for pid in robot_pids:
+                    rss, pss = _memory_mb(pid)
+                    if rss:
+                        memory[pid] = max(memory.get(pid, (0.0, 0.0)), (rss, pss))
             if env_pid:
                 env_cpu_s = max(env_cpu_s, _cpu_s(env_pid))
-            time.sleep(0.2 if len(robot_pids) < robots else 1.0)
+                if robot_pids:
+                    cpu_samples.append((time.time_ns(), env_cpu_s, _cpu_s(robot_pids[0])))
+            time.sleep(0.2 if len(robot_pids) < robots else 0.1)
         out = proc.stdout.read()
         summary = json.loads(out.strip().splitlines()[-1])
         times = [
@@ -174,12 +241,36 @@ def measure_emulator(
     tick_s = [(b - a) / 1e9 for a, b in zip(times[warmup:], times[warmup + 1 :], strict=False)]
     startup_s = (summary["first_tick_ns"] - launched_ns) / 1e9  # from the command to tick 0
     row = _summary("emulator-pki" if secure else "emulator", robots, tick_s, startup_s, env_cpu_s)
+    row.update(_cpu_per_tick(cpu_samples, times[warmup:]))
     rss = sorted(m[0] for m in memory.values())
     pss = sorted(m[1] for m in memory.values())
     row["robot_rss_mb"] = rss[len(rss) // 2] if rss else float("nan")
     row["robot_pss_mb"] = pss[len(pss) // 2] if pss else float("nan")
     row["robots_sampled"] = len(memory)
     return row
+
+
+def _swarm_command() -> list[str]:
+    """The ``swarm`` command installed beside this Python (what a user runs), else
+    ``python -m orchestrator.cli``."""
+    found = shutil.which("swarm", path=os.path.dirname(sys.executable))
+    return [found] if found else [sys.executable, "-m", "orchestrator.cli"]
+
+
+def _cpu_per_tick(samples: list[tuple[int, float, float]], times: list[int]) -> dict:
+    """CPU ms per tick of the hub and of one robot between the first and last samples taken
+    while the timed ticks ran (log times ``times``)."""
+    inside = [s for s in samples if times and times[0] <= s[0] <= times[-1]]
+    if len(inside) < 2:
+        return {}
+    (t0, hub0, robot0), (t1, hub1, robot1) = inside[0], inside[-1]
+    ticks = sum(1 for t in times if t0 <= t <= t1)
+    if ticks < 1:
+        return {}
+    return {
+        "hub_ms_tick": 1e3 * (hub1 - hub0) / ticks,
+        "robot_ms_tick": 1e3 * (robot1 - robot0) / ticks,
+    }
 
 
 def _children_of() -> dict[int, list[int]]:
@@ -242,22 +333,39 @@ def _cpu_s(pid: int) -> float:
 
 
 MEASURES = {
+    "bare": measure_bare,
     "floor": measure_floor,
     "emulator": measure_emulator,
     "emulator-pki": lambda robots, ticks, **kw: measure_emulator(robots, ticks, secure=True, **kw),
 }
 
+# --- Standing swarm (issue 11, item 1) ---------------------------------------------------------
+# The standing swarm (`swarm up --runs R`) adds its figures here: run-to-run overhead, and the
+# emulated paper grid's wall time. Write each as `measure_<name>(robots, ticks, *, warmup)
+# -> dict` (at least "measure", "robots", "ticks_per_s", "startup_s", as _summary gives) and
+# register it in MEASURES above; `--measure` then runs it beside the floors.
 
-def _floor_tick(observations: list, choices: bus.FifoSubscriber, tick: int) -> None:
+
+def _floor_tick(observations: list, choices: bus.FifoSubscriber, tick: int, alarm=None) -> None:
+    """One tick; the hub waits with a timed drain, or (``alarm``) blocks in its channel and is
+    woken by the alarm at the deadline, as the environment does."""
     for robot, publisher in enumerate(observations):
         publisher.put(msgpack.packb({"tick": tick, "robot": robot, "stimulus": [0.5, 0.3, 0.2]}))
     replied: set[int] = set()
+    deadline = time.monotonic() + REPLY_TIMEOUT_S
+    if alarm is not None:
+        alarm.set(deadline)
     while len(replied) < len(observations):
-        samples = bus.drain(choices, REPLY_TIMEOUT_S)
+        if alarm is None:
+            samples = bus.drain(choices, REPLY_TIMEOUT_S)
+        else:
+            samples = [] if time.monotonic() >= deadline else bus.drain(choices, None)
         if not samples:
             missing = sorted(set(range(len(observations))) - replied)
             raise BenchError(f"tick {tick}: no reply within {REPLY_TIMEOUT_S} s from {missing}")
         for sample in samples:
+            if not sample.payload.to_bytes():  # the alarm's wake
+                continue
             choice = msgpack.unpackb(sample.payload.to_bytes())
             if choice["tick"] != tick:
                 raise BenchError(f"tick {tick}: robot {choice['robot']} replied for {choice}")
@@ -393,14 +501,17 @@ def _die_with_parent() -> None:
 
 
 def _print_table(results: list[dict]) -> None:
+    nan = float("nan")
     header = f"{'measure':<16}{'robots':>7}{'ticks/s':>10}{'p50 ms':>9}{'p99 ms':>9}"
-    print(header + f"{'startup s':>11}{'hub cpu s':>11}{'robot RSS MB':>14}{'robot PSS MB':>14}")
+    header += f"{'startup s':>11}{'hub ms/tick':>13}{'robot ms/tick':>15}"
+    print(header + f"{'robot RSS MB':>14}{'robot PSS MB':>14}")
     for row in results:
         print(
             f"{row['measure']:<16}{row['robots']:>7}{row['ticks_per_s']:>10.1f}"
             f"{row['tick_p50_ms']:>9.2f}{row['tick_p99_ms']:>9.2f}"
-            f"{row['startup_s']:>11.2f}{row['hub_cpu_s']:>11.2f}"
-            f"{row.get('robot_rss_mb', float('nan')):>14.1f}{row.get('robot_pss_mb', float('nan')):>14.1f}"
+            f"{row['startup_s']:>11.2f}{row.get('hub_ms_tick', nan):>13.3f}"
+            f"{row.get('robot_ms_tick', nan):>15.3f}"
+            f"{row.get('robot_rss_mb', nan):>14.1f}{row.get('robot_pss_mb', nan):>14.1f}"
         )
     for row in results:
         if not row["measure"].startswith("emulator"):
@@ -408,25 +519,37 @@ def _print_table(results: list[dict]) -> None:
         for base in results:
             if base["robots"] != row["robots"]:
                 continue
-            if base["measure"].startswith("floor") or (
+            if base["measure"].startswith(("floor", "bare")) or (
                 row["measure"] == "emulator-pki" and base["measure"] == "emulator"
             ):
                 ratio = row["ticks_per_s"] / base["ticks_per_s"]
                 print(
                     f"{row['measure']} / {base['measure']} at {row['robots']} robots: {ratio:.2f}"
                 )
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", default="10,30,100", help="comma-separated robot counts")
+    parser.add_argument("--robots", default="10,30,100,300", help="comma-separated robot counts")
     parser.add_argument("--ticks", type=int, default=300, help="timed ticks per robot count")
-    parser.add_argument("--warmup", type=int, default=WARMUP_TICKS, help="untimed ticks first")
     parser.add_argument(
-        "--measure", default="floor,emulator", help=f"comma-separated, of {', '.join(MEASURES)}"
+        "--ticks-large", type=int, default=100, help="timed ticks from 300 robots up (slower)"
     )
     parser.add_argument(
-        "--robot-wait", default="timed", help="floor robots wait for obs: timed|blocking|both"
+        "--bare-floor",
+        default=BARE_FLOOR,
+        help="the bare-Zenoh floor script (python SCRIPT N TICKS prints 'floor ticks/s: X'); "
+        "default: benchmarks/zenoh_floor_bare.py, a copy of the shared one",
+    )
+    parser.add_argument("--warmup", type=int, default=WARMUP_TICKS, help="untimed ticks first")
+    parser.add_argument(
+        "--measure",
+        default="bare,floor,emulator",
+        help=f"comma-separated, of {', '.join(MEASURES)}",
+    )
+    parser.add_argument(
+        "--robot-wait", default="both", help="floor robots wait for obs: timed|blocking|both"
     )
     parser.add_argument("--floor-robot", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--connect", help=argparse.SUPPRESS)
@@ -456,14 +579,17 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     try:
         for robots in counts:
+            ticks = args.ticks if robots < 300 else args.ticks_large
             for measure in measures:
                 if measure == "floor":
                     for wait in waits:
                         results.append(
-                            measure_floor(robots, args.ticks, warmup=args.warmup, robot_wait=wait)
+                            measure_floor(robots, ticks, warmup=args.warmup, robot_wait=wait)
                         )
+                elif measure == "bare":
+                    results.append(measure_bare(robots, ticks, script=args.bare_floor))
                 else:
-                    results.append(MEASURES[measure](robots, args.ticks, warmup=args.warmup))
+                    results.append(MEASURES[measure](robots, ticks, warmup=args.warmup))
             print(f"# {robots} robots done", file=sys.stderr, flush=True)
     except KeyboardInterrupt:
         print("interrupted; robots stopped", file=sys.stderr)

@@ -26,16 +26,25 @@ class Alarm:
         )
         self._cond = threading.Condition()
         self._deadline: float | None = None
+        self._sleeping_until: float | None = None  # the alarm thread's own wake-up (None: none)
         self._poked = False
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="alarm", daemon=True)
         self._thread.start()
 
     def set(self, deadline: float) -> None:
-        """Wake the inbox at ``deadline`` (time.monotonic()), replacing any earlier one."""
+        """Wake the inbox at ``deadline`` (time.monotonic()), replacing any earlier one.
+
+        The alarm thread is woken only when it would otherwise sleep past ``deadline``. A
+        later deadline (the next tick's, in lockstep) waits for the thread's own wake-up,
+        when it looks again and sleeps on: one thread switch and GIL hand-over less per tick
+        (measured: about a tenth of the hub's time at 30 robots).
+        """
         with self._cond:
             self._deadline = deadline
-            self._cond.notify()
+            until = self._sleeping_until
+            if until is None or deadline < until:
+                self._cond.notify()
 
     def poke(self) -> None:
         """Wake the inbox now (safe from a Zenoh callback: no Zenoh call here)."""
@@ -63,4 +72,6 @@ class Alarm:
                     except Exception as err:  # noqa: BLE001 - a dead alarm would hang the loop
                         print(f"environment: alarm could not wake the loop: {err}", file=sys.stderr)
                     continue
+                self._sleeping_until = self._deadline
                 self._cond.wait(None if self._deadline is None else self._deadline - now)
+                self._sleeping_until = None

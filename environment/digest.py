@@ -20,16 +20,18 @@ class LogDigest:
     def __init__(self) -> None:
         self._messages = hashlib.sha256()
         self._metadata: dict[str, dict[str, str]] = {}
+        self._topic_frames: dict[str, bytes] = {}  # topic -> its length-prefixed bytes
         self.count = 0
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         self._metadata[name] = dict(values)
 
     def message(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        t = topic.encode()
-        frame = struct.pack(">I", len(t)) + t + struct.pack(">QI", log_time_ns, len(data))
-        self._messages.update(frame)
-        self._messages.update(data)
+        head = self._topic_frames.get(topic)
+        if head is None:
+            t = topic.encode()
+            head = self._topic_frames[topic] = struct.pack(">I", len(t)) + t
+        self._messages.update(head + _TIME_LENGTH.pack(log_time_ns, len(data)) + data)
         self.count += 1
 
     def hexdigest(self) -> str:
@@ -49,6 +51,9 @@ class LogDigest:
             "messages": self.count,
             "metadata": sorted(self._metadata),
         }
+
+
+_TIME_LENGTH = struct.Struct(">QI")
 
 
 def _text(value: str) -> bytes:

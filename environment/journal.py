@@ -48,8 +48,10 @@ class Journal:
         self.record(records.robot_topic(robot, "choice"), records.choice(tick, task, **flags))
 
     def flush(self) -> None:
-        for topic, body, t_ns in self._queued:
-            self.recorder.write(topic, body, log_time_ns=t_ns)
+        if not self._queued:
+            return
+        self.recorder.write_many(self._queued)
+        for topic, body, _ in self._queued:
             if topic == records.FAULT:
                 self.pub_fault.put(json.dumps(body))
         self._queued.clear()

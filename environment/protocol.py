@@ -54,7 +54,10 @@ class Message:
     ANY_VERSION: ClassVar[bool] = False  # read whatever the wire version (a refusal must be)
 
     def encode(self) -> bytes:
-        body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        names = _FIELD_NAMES.get(type(self))
+        if names is None:  # dataclasses.fields() costs more than the rest of encode
+            names = _FIELD_NAMES[type(self)] = tuple(f.name for f in dataclasses.fields(self))
+        body = {name: getattr(self, name) for name in names}
         body["v"] = VERSION
         return msgpack.packb(body, use_bin_type=True)
 
@@ -81,9 +84,13 @@ class Message:
                 f"{cls.kind}: schema version {body.get('v')!r:.20}, expected {VERSION}",
                 "bad_version",
             )
-        unknown = [k for k in body if k != "v" and k not in cls.SCHEMA]
-        if unknown:
-            raise ProtocolError(f"{cls.kind}: unknown fields {unknown!r:.80}", "unknown_key")
+        keys = _WIRE_KEYS.get(cls)
+        if keys is None:
+            keys = _WIRE_KEYS[cls] = frozenset(cls.SCHEMA) | {"v"}
+        if body.keys() != keys:  # (the usual message has exactly its fields: no search)
+            unknown = [k for k in body if k != "v" and k not in cls.SCHEMA]
+            if unknown:
+                raise ProtocolError(f"{cls.kind}: unknown fields {unknown!r:.80}", "unknown_key")
         values = {}
         for name, schema in cls.SCHEMA.items():
             if name not in body:
@@ -92,7 +99,15 @@ class Message:
                 values[name] = schema.check(name, body[name], limits)
             except ProtocolError as err:
                 raise ProtocolError(f"{cls.kind}: {err}", err.code) from None
-        return cls(**values)
+        # every field is checked and present: the frozen dataclass's __init__ would only
+        # set them one by one through object.__setattr__ (no defaults, no __post_init__)
+        msg = object.__new__(cls)
+        msg.__dict__.update(values)
+        return msg
+
+
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}  # a message class's fields, in order
+_WIRE_KEYS: dict[type, frozenset[str]] = {}  # the keys of its payload: its fields and "v"
 
 
 RESTARTS = ("keep", "fresh")

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 from collections.abc import Iterable
 
 _CONTEXT = None
@@ -29,6 +30,27 @@ def _robot_context():
         _CONTEXT = multiprocessing.get_context("forkserver")
         _CONTEXT.set_forkserver_preload(["robot.process"])
     return _CONTEXT
+
+
+@contextlib.contextmanager
+def _main_left_alone():
+    """While a robot process is started: its forkserver child does not run this process's
+    ``__main__`` again.
+
+    multiprocessing tells each child to import the parent's main module (as
+    ``__mp_main__``) before it unpickles its target: for ``swarm up`` that is the whole
+    command line (typer, rich and every subcommand), about 0.3 s of CPU and 10+ MB of
+    private memory per robot, paid by every robot on two cores. The robot's target lives
+    in this module, so the child needs nothing from ``__main__``; a bare stand-in, with no
+    ``__spec__`` or ``__file__``, makes multiprocessing leave it out.
+    """
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        if main is not None:
+            sys.modules["__main__"] = main
 
 
 def _stop_forkserver() -> None:
@@ -102,7 +124,8 @@ class RobotFleet:
                 name=f"robot-{robot}",
                 daemon=False,
             )
-            proc.start()
+            with _main_left_alone():
+                proc.start()
             self.processes[robot] = proc
 
     def revive(self) -> list[int]:

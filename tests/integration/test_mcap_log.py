@@ -317,3 +317,39 @@ def test_a_forgotten_recorder_still_finishes_its_file(tmp_path):
     del rec
     gc.collect()
     assert [m.data for m in read_all(tmp_path / "run.mcap")] == [{"tick": 0}]
+
+
+def _log_bytes(path, fast: bool, many: bool) -> tuple[bytes, dict]:
+    items = []
+    for i in range(3000):  # several chunks, times out of order, a few topics
+        topic = f"/robot/{i % 7}/choice" if i % 3 else "/world"
+        items.append(
+            (topic, {"tick": i, "task": i % 4, "in_time": True}, 10**9 + (i * 7919) % 3001)
+        )
+    recorder = Recorder(path, chunk_size=4096, flush_s=3600)  # no flush by the clock
+    if not fast:
+        recorder._add_message = recorder._writer.add_message  # the mcap library's own path
+    if many:
+        for k in range(0, len(items), 91):
+            recorder.write_many(items[k : k + 91])
+    else:
+        for topic, body, t_ns in items:
+            recorder.write(topic, body, log_time_ns=t_ns)
+    digest = recorder.digest()
+    recorder.close()
+    return Path(path).read_bytes(), digest
+
+
+@pytest.mark.parametrize("many", [False, True])
+def test_the_fast_message_path_writes_the_same_bytes_as_mcap(tmp_path, many):
+    """The recorder's own message appender (environment.recorder._MessageAppender) is in use,
+    and gives the file the mcap writer's add_message gives, byte for byte, statistics and
+    indexes included; write_many is write, record by record."""
+    probe = Recorder(tmp_path / "probe.mcap")
+    assert probe._add_message != probe._writer.add_message  # the fast path applies here
+    probe.close()
+    reference = _log_bytes(tmp_path / "slow.mcap", fast=False, many=False)
+    assert _log_bytes(tmp_path / "fast.mcap", fast=True, many=many) == reference
+    with open(tmp_path / "fast.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.message_count == 3000
