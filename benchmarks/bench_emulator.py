@@ -57,6 +57,11 @@ ROBOT_WAITS = ("timed", "blocking")
 BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
 BARE_FLOOR = os.path.join(BENCH_DIR, "zenoh_floor_bare.py")  # a copy; --bare-floor for another
 BARE_TIMEOUT_S = 600.0
+ENTRY_POINT = """import sys
+from orchestrator.cli import main
+if __name__ == "__main__":
+    sys.exit(main())
+"""  # the `swarm` console script, as pip writes it
 
 
 class BenchError(Exception):
@@ -157,12 +162,20 @@ def measure_bare(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS, script:
 
 
 def measure_emulator(
-    robots: int, ticks: int, *, warmup: int = WARMUP_TICKS, secure: bool = False
+    robots: int,
+    ticks: int,
+    *,
+    warmup: int = WARMUP_TICKS,
+    secure: bool = False,
+    source: str | None = None,
 ) -> dict:
     """Lockstep ticks/s of the real `swarm up`, and the resident memory of its robot processes.
 
     ``secure``: a secure run (``--pki``: mutual TLS, access control, a signed log), with
-    certificates made by ``swarm pki init`` first (not timed).
+    certificates made by ``swarm pki init`` first (not timed). ``source``: run the swarm
+    of another source tree (another commit's, unpacked: ``git archive C | tar -x -C DIR``)
+    through the same ``swarm`` entry point, to compare two versions side by side
+    (the row is ``emulator-base``).
 
     Runs ``swarm up --lockstep`` with loads large enough that nothing clears
     before ``warmup + ticks`` ticks; tick times come from the /world log times,
@@ -179,8 +192,15 @@ def measure_emulator(
     total = warmup + ticks
     load = robots * total
     tmp = tempfile.mkdtemp(prefix="bench-emulator-")
+    env = None
+    command = _swarm_command()
+    if source is not None:
+        env = {**os.environ, "PYTHONPATH": os.path.abspath(source)}
+        command = [sys.executable, os.path.join(tmp, "swarm")]  # as pip writes the entry point
+        with open(command[1], "w") as f:
+            f.write(ENTRY_POINT)
     cmd = [
-        *_swarm_command(),
+        *command,
         "up",
         "--robots",
         str(robots),
@@ -201,10 +221,10 @@ def measure_emulator(
     if secure:
         pki_dir = os.path.join(tmp, "pki")
         init = [sys.executable, "-m", "orchestrator.cli", "pki", "init", pki_dir]
-        subprocess.run([*init, "--robots", str(robots)], check=True, capture_output=True)
+        subprocess.run([*init, "--robots", str(robots)], check=True, capture_output=True, env=env)
         cmd += ["--pki", pki_dir]
     launched_ns = time.time_ns()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True, env=env)
     memory: dict[int, tuple[float, float]] = {}
     env_cpu_s = 0.0
     cpu_samples: list[tuple[int, float, float]] = []  # (time, hub CPU, one robot's CPU)
@@ -240,7 +260,8 @@ def measure_emulator(
         shutil.rmtree(tmp, ignore_errors=True)
     tick_s = [(b - a) / 1e9 for a, b in zip(times[warmup:], times[warmup + 1 :], strict=False)]
     startup_s = (summary["first_tick_ns"] - launched_ns) / 1e9  # from the command to tick 0
-    row = _summary("emulator-pki" if secure else "emulator", robots, tick_s, startup_s, env_cpu_s)
+    name = "emulator-pki" if secure else "emulator"
+    row = _summary(name if source is None else f"{name}-base", robots, tick_s, startup_s, env_cpu_s)
     row.update(_cpu_per_tick(cpu_samples, times[warmup:]))
     rss = sorted(m[0] for m in memory.values())
     pss = sorted(m[1] for m in memory.values())
@@ -520,7 +541,9 @@ def _print_table(results: list[dict]) -> None:
             if base["robots"] != row["robots"]:
                 continue
             if base["measure"].startswith(("floor", "bare")) or (
-                row["measure"] == "emulator-pki" and base["measure"] == "emulator"
+                row["measure"] in ("emulator-pki", "emulator")
+                and base["measure"] == "emulator"
+                and row is not base
             ):
                 ratio = row["ticks_per_s"] / base["ticks_per_s"]
                 print(
@@ -550,6 +573,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--robot-wait", default="both", help="floor robots wait for obs: timed|blocking|both"
+    )
+    parser.add_argument(
+        "--baseline",
+        metavar="DIR",
+        help="also run the emulator of the source tree DIR (another commit, unpacked) after "
+        "each emulator row: the row emulator-base",
     )
     parser.add_argument("--floor-robot", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--connect", help=argparse.SUPPRESS)
@@ -590,6 +619,9 @@ def main(argv: list[str] | None = None) -> int:
                     results.append(measure_bare(robots, ticks, script=args.bare_floor))
                 else:
                     results.append(MEASURES[measure](robots, ticks, warmup=args.warmup))
+                if measure == "emulator" and args.baseline:
+                    kw = dict(warmup=args.warmup, source=args.baseline)
+                    results.append(measure_emulator(robots, ticks, **kw))
             print(f"# {robots} robots done", file=sys.stderr, flush=True)
     except KeyboardInterrupt:
         print("interrupted; robots stopped", file=sys.stderr)

@@ -115,6 +115,62 @@ def test_no_payload_makes_decode_raise_anything_but_a_protocol_error(payload, cl
         assert type(msg).decode(msg.encode(), limits) == msg  # what passes is well formed
 
 
+def _both_paths(cls, payload, limits):
+    """(fast, generic) outcome of decoding ``payload``: the message, or the error's code."""
+    outcomes = []
+    for fast in (True, False):
+        saved = dict(wire._FAST_DECODE)
+        if not fast:
+            wire._FAST_DECODE.clear()
+        try:
+            outcomes.append(cls.decode(payload, limits))
+        except wire.ProtocolError as err:
+            outcomes.append(err.code)
+        finally:
+            wire._FAST_DECODE.update(saved)
+    return outcomes
+
+
+per_tick = st.sampled_from([m for m in VALID if type(m) in wire._FAST_DECODE])
+
+
+@st.composite
+def per_tick_bodies(draw):
+    """A valid observation or choice, some fields replaced by edge values or random ones."""
+    msg = draw(per_tick)
+    body = {**msg.__dict__, "v": wire.VERSION}
+    edge = st.sampled_from(
+        [-1, 0, 1, 2, 3, 4, 9, 10, 2**62, 2**62 + 1, 2**63 - 1, -(2**63), 0.0, -0.0, 1.5,
+         math.inf, -math.inf, math.nan, 3_600_000.0, 3_600_001, True, False, None, "1",
+         [], [1.0] * 4, [1, 2, 3, 4], [0.0, -1.0, 2.0, 3.0], [math.inf] * 4, [1.0] * 5,
+         [1.0, "a", 2.0, 3.0], [True] * 4, 3.0]
+    )  # fmt: skip
+    for name in draw(st.lists(st.sampled_from(sorted(body) + ["extra"]), max_size=3)):
+        action = draw(st.sampled_from(("edge", "random", "drop")))
+        if action == "drop":
+            body.pop(name, None)
+        else:
+            body[name] = draw(edge if action == "edge" else msgpack_values)
+    return type(msg), msgpack.packb(body, use_bin_type=True)
+
+
+@settings(max_examples=1500, suppress_health_check=[HealthCheck.too_slow])
+@given(case=per_tick_bodies(), payload=payloads)
+def test_the_inline_checks_of_obs_and_choice_agree_with_the_schemas(case, payload):
+    """environment.protocol's inline decode of the per-tick messages accepts exactly what the
+    field schemas accept, with the same values (and leaves the refusals to them)."""
+    cls, near = case
+    for data in (near, payload):
+        for limits in (None, LIMITS, wire.Limits(n_tasks=2, n_robots=4)):
+            fast, generic = _both_paths(cls, data, limits)
+            assert fast == generic
+            if isinstance(fast, wire.Message):
+                assert fast.__dict__ == generic.__dict__
+                assert [type(v) for v in fast.__dict__.values()] == [
+                    type(v) for v in generic.__dict__.values()
+                ]
+
+
 # --- membership, rejections, the digest -------------------------------------------------------
 
 
