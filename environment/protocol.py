@@ -58,8 +58,12 @@ class Message:
         names = _FIELD_NAMES.get(type(self))
         if names is None:  # dataclasses.fields() costs more than the rest of encode
             names = _FIELD_NAMES[type(self)] = tuple(f.name for f in dataclasses.fields(self))
-        body = {name: getattr(self, name) for name in names}
-        body["v"] = VERSION
+        own = self.__dict__
+        if tuple(own) == names:  # the fields, in order (as __init__ and decode set them)
+            body = {**own, "v": VERSION}
+        else:
+            body = {name: getattr(self, name) for name in names}
+            body["v"] = VERSION
         return msgpack.packb(body, use_bin_type=True)
 
     @classmethod

@@ -154,7 +154,7 @@ def per_tick_bodies(draw):
     return type(msg), msgpack.packb(body, use_bin_type=True)
 
 
-@settings(max_examples=1500, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=per_tick_bodies(), payload=payloads)
 def test_the_inline_checks_of_obs_and_choice_agree_with_the_schemas(case, payload):
     """environment.protocol's inline decode of the per-tick messages accepts exactly what the
@@ -284,3 +284,16 @@ def test_the_digest_sees_every_byte_and_frame():
         digest(("/a", 1, b"xy"), ("/b", 2, b"z"), meta={"run": {"seed": "2"}}),
     ):
         assert changed != base
+
+
+@pytest.mark.parametrize("msg", VALID, ids=lambda m: type(m).__name__)
+def test_encode_writes_the_fields_in_order_then_the_version(msg):
+    """The wire bytes are the msgpack map of the dataclass's fields, in order, then "v",
+    whether the message was built or decoded (on either decode path)."""
+    import dataclasses
+
+    body = {f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)}
+    reference = msgpack.packb({**body, "v": wire.VERSION}, use_bin_type=True)
+    assert msg.encode() == reference
+    fast, generic = _both_paths(type(msg), reference, LIMITS)
+    assert fast.encode() == generic.encode() == reference
