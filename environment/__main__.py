@@ -67,6 +67,7 @@ def main_loop(
         size_limit=wire.HUB_DROP_BYTES,
         tls=tls,
         access_control=None if tls is None else run_policy(run_id, int(config["robots"])),
+        clients=int(config["robots"]),  # session limits for them all (docs/lan.md)
     )
     bus.size_rx_runtime(int(config["robots"]))  # before the first session: docs/lan.md
     session = bus.open_session(hub)

@@ -45,6 +45,7 @@ __all__ = [
     "drain",
     "endpoint",
     "free_tcp_port",
+    "hub_limits",
     "make_config",
     "open_session",
     "size_rx_runtime",
@@ -93,6 +94,7 @@ def make_config(
     size_limit: int | None = None,
     tls: TlsFiles | None = None,
     access_control: dict | None = None,
+    clients: int | None = None,
 ) -> zenoh.Config:
     """A Zenoh config for a star on explicit endpoints, multicast scouting off.
 
@@ -105,7 +107,9 @@ def make_config(
     ``size_limit`` (bytes) drops larger incoming puts before they reach this
     process (Zenoh's low_pass_filter). ``tls``: mutual TLS, the listener
     requiring a client certificate from the same CA; endpoints are then
-    ``tls/HOST:PORT``. ``access_control``: Zenoh's ACL section, as a dict.
+    ``tls/HOST:PORT``. ``access_control``: Zenoh's ACL section, as a dict. ``clients``
+    (a router): how many robots may connect; the session limits are raised to fit them
+    (``hub_limits``).
     """
     if mode not in MODES:
         raise ValueError(f"'mode' must be one of {'|'.join(MODES)}: {mode!r}")
@@ -127,6 +131,9 @@ def make_config(
         # every second instead, so a robot is back about a second after its cable (docs/lan.md).
         retry = {"period_init_ms": 1000, "period_max_ms": 1000, "period_increase_factor": 2}
         _insert(config, "connect/retry", retry)
+    if mode == "router" and clients is not None:
+        for key, value in hub_limits(clients).items():
+            _insert(config, key, value)
     if mode == "router":
         # Gossip only tells a router about other nodes; never let it dial them. With
         # nothing to scout for, the scouting delay (500 ms) would only slow open().
@@ -157,6 +164,30 @@ def make_config(
     if access_control is not None:
         _insert(config, "access_control", access_control)
     return config
+
+
+ACCEPT_PENDING_MIN, MAX_SESSIONS_MIN = 100, 1000  # Zenoh 1.10's defaults
+
+
+def hub_limits(clients: int) -> dict[str, int]:
+    """Zenoh's unicast session limits for a hub that ``clients`` robots connect to at once.
+
+    - ``accept_pending`` (default 100): links still in their handshake; past it Zenoh drops
+      new ones, and their robots must retry. A fleet's robots connect back to back (the
+      forkserver starts them a few ms apart), so: one per robot, plus some.
+    - ``max_sessions`` (default 1000): past it Zenoh refuses new sessions. Each robot holds
+      one, a robot back from a crash (or a cut link) may open its new one before its old
+      one's lease has run out, and watchers, ``swarm doctor`` and per-host routers hold one
+      each: twice the robots, plus some.
+
+    Never below Zenoh's defaults (docs/lan.md, "Many robots").
+    """
+    if isinstance(clients, bool) or not isinstance(clients, int) or clients < 0:
+        raise ValueError(f"'clients' must be an int >= 0: {clients!r}")
+    return {
+        "transport/unicast/accept_pending": max(ACCEPT_PENDING_MIN, clients + 16),
+        "transport/unicast/max_sessions": max(MAX_SESSIONS_MIN, 2 * clients + 64),
+    }
 
 
 def open_session(config: zenoh.Config, *, timeout_s: float = 10.0) -> zenoh.Session:

@@ -406,3 +406,22 @@ def test_rx_runtime_is_sized_unless_the_user_chose(monkeypatch):
 def test_zenoh_errors_lose_their_rust_paths():
     text = "Unable to connect to any of [Single(tcp/127.0.0.1:1)]!  at /root/.cargo/git/x/zenoh/src/a.rs:447."
     assert bus.zenoh_reason(Exception(text)) == "Unable to connect to any of [tcp/127.0.0.1:1]!"
+
+
+def test_a_hub_for_many_robots_raises_zenohs_session_limits_never_lowers_them():
+    """accept_pending and max_sessions fit the robots (docs/lan.md, "Many robots on one
+    machine"), and stay at Zenoh's defaults for a small run."""
+    import json
+
+    def limits(config):
+        return [
+            json.loads(config.get_json(f"transport/unicast/{key}"))
+            for key in ("accept_pending", "max_sessions")
+        ]
+
+    listen = ["tcp/127.0.0.1:7447"]
+    assert limits(bus.make_config("router", listen=listen)) == [100, 1000]
+    assert limits(bus.make_config("router", listen=listen, clients=30)) == [100, 1000]
+    assert limits(bus.make_config("router", listen=listen, clients=1000)) == [1016, 2064]
+    with pytest.raises(ValueError, match="clients"):
+        bus.hub_limits(-1)
