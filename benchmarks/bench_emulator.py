@@ -56,7 +56,7 @@ TASKS = 3
 ROBOT_WAITS = ("timed", "blocking")
 BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
 BARE_FLOOR = os.path.join(BENCH_DIR, "zenoh_floor_bare.py")  # a copy; --bare-floor for another
-BARE_TIMEOUT_S = 600.0
+BARE_TIMEOUT_S = 300.0
 ENTRY_POINT = """import sys
 from orchestrator.cli import main
 if __name__ == "__main__":
@@ -131,22 +131,41 @@ def measure_floor(
         session.close()
 
 
-def measure_bare(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS, script: str = BARE_FLOOR):
+def measure_bare(
+    robots: int,
+    ticks: int,
+    *,
+    warmup: int = WARMUP_TICKS,
+    script: str = BARE_FLOOR,
+    timeout_s: float = BARE_TIMEOUT_S,
+):
     """The bare-Zenoh floor script (``python SCRIPT N TICKS``, which prints 'floor ticks/s: X')
     run as a subprocess; its own warm-up (20 ticks) and readiness wait. Start-up is its
-    wall time less the timed ticks (spawning, imports, readiness, its 0.5 s pause)."""
+    wall time less the timed ticks (spawning, imports, readiness, its 0.5 s pause).
+
+    Its robots do not retry a failed ``zenoh.open``, and it waits for every one of them:
+    a robot that could not connect (Zenoh's accept_pending of 100, or its open timeout, in
+    a start-up storm) leaves it waiting for ever. After ``timeout_s`` its process group
+    is ended and the row says ``bare (failed)``, with how many robots had exited."""
     started = time.perf_counter()
-    done = subprocess.run(
+    proc = subprocess.Popen(
         [sys.executable, script, str(robots), str(ticks)],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=BARE_TIMEOUT_S,
         start_new_session=True,
     )
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        exited = sum(1 for line in _zombies_of(proc.pid))
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        return _failed_row("bare (failed)", robots, f"{exited} robots exited; {err[-200:]!r}")
     wall_s = time.perf_counter() - started
-    found = re.search(r"floor ticks/s:\s*([0-9.]+)", done.stdout)
-    if done.returncode != 0 or found is None:
-        raise BenchError(f"{script} failed ({done.returncode}): {done.stderr.strip()[-300:]}")
+    found = re.search(r"floor ticks/s:\s*([0-9.]+)", out)
+    if proc.returncode != 0 or found is None:
+        return _failed_row("bare (failed)", robots, f"exit {proc.returncode}: {err[-200:]!r}")
     rate = float(found.group(1))
     nan = float("nan")
     return {
@@ -157,6 +176,34 @@ def measure_bare(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS, script:
         "tick_p50_ms": nan,
         "tick_p99_ms": nan,
         "startup_s": wall_s - (ticks + 20) / rate,
+        "hub_cpu_s": nan,
+    }
+
+
+def _zombies_of(pid: int) -> list[int]:
+    """Children of ``pid`` that have exited (not yet reaped)."""
+    dead = []
+    for child in _children_of().get(pid, []):
+        try:
+            with open(f"/proc/{child}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                    dead.append(child)
+        except OSError:
+            continue
+    return dead
+
+
+def _failed_row(measure: str, robots: int, why: str) -> dict:
+    print(f"{measure} at {robots} robots: {why}", file=sys.stderr, flush=True)
+    nan = float("nan")
+    return {
+        "measure": measure,
+        "robots": robots,
+        "ticks": 0,
+        "ticks_per_s": nan,
+        "tick_p50_ms": nan,
+        "tick_p99_ms": nan,
+        "startup_s": nan,
         "hub_cpu_s": nan,
     }
 
@@ -540,7 +587,7 @@ def _print_table(results: list[dict]) -> None:
         for base in results:
             if base["robots"] != row["robots"]:
                 continue
-            if base["measure"].startswith(("floor", "bare")) or (
+            if base["measure"] in ("floor/timed", "floor/blocking", "bare") or (
                 row["measure"] in ("emulator-pki", "emulator")
                 and base["measure"] == "emulator"
                 and row is not base
