@@ -305,10 +305,13 @@ def measure_emulator(
             os.killpg(proc.pid, signal.SIGINT)
             proc.wait(30)
         shutil.rmtree(tmp, ignore_errors=True)
+    name = "emulator-pki" if secure else "emulator"
+    name = name if source is None else f"{name}-base"
+    if not summary.get("first_tick_ns") or len(times) < warmup + 2:  # it never started
+        return _failed_row(f"{name} (failed)", robots, f"{len(times)} ticks, {summary!r:.300}")
     tick_s = [(b - a) / 1e9 for a, b in zip(times[warmup:], times[warmup + 1 :], strict=False)]
     startup_s = (summary["first_tick_ns"] - launched_ns) / 1e9  # from the command to tick 0
-    name = "emulator-pki" if secure else "emulator"
-    row = _summary(name if source is None else f"{name}-base", robots, tick_s, startup_s, env_cpu_s)
+    row = _summary(name, robots, tick_s, startup_s, env_cpu_s)
     row.update(_cpu_per_tick(cpu_samples, times[warmup:]))
     rss = sorted(m[0] for m in memory.values())
     pss = sorted(m[1] for m in memory.values())
