@@ -14,13 +14,14 @@ Imports msgpack and the standard library only: robot processes load it.
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 from dataclasses import dataclass
+from functools import partial
 from typing import ClassVar
 
 import msgpack
 
+from environment import fastwire
 from environment.schema import MAX_TASKS as MAX_TASKS
 from environment.schema import MAX_TEXT as MAX_TEXT
 from environment.schema import AnyMap, Bool, Field, Float, Int, Map, Numbers, Text
@@ -55,15 +56,8 @@ class Message:
     ANY_VERSION: ClassVar[bool] = False  # read whatever the wire version (a refusal must be)
 
     def encode(self) -> bytes:
-        names = _FIELD_NAMES.get(type(self))
-        if names is None:  # dataclasses.fields() costs more than the rest of encode
-            names = _FIELD_NAMES[type(self)] = tuple(f.name for f in dataclasses.fields(self))
-        own = self.__dict__
-        if tuple(own) == names:  # the fields, in order (as __init__ and decode set them)
-            body = {**own, "v": VERSION}
-        else:
-            body = {name: getattr(self, name) for name in names}
-            body["v"] = VERSION
+        body = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        body["v"] = VERSION
         return msgpack.packb(body, use_bin_type=True)
 
     @classmethod
@@ -85,22 +79,16 @@ class Message:
         if not isinstance(body, dict):
             raise ProtocolError(f"{cls.kind}: expected a map, got {type(body).__name__}", "not_map")
         fast = _FAST_DECODE.get(cls)
-        if fast is not None:  # the messages of every tick: checked inline (see _fast_obs)
-            msg = fast(body, limits)
-            if msg is not None:
-                return msg
+        if fast is not None and (msg := fast(body, limits)) is not None:
+            return msg
         if body.get("v") != VERSION and not (cls.ANY_VERSION and isinstance(body.get("v"), int)):
             raise ProtocolError(
                 f"{cls.kind}: schema version {body.get('v')!r:.20}, expected {VERSION}",
                 "bad_version",
             )
-        keys = _WIRE_KEYS.get(cls)
-        if keys is None:
-            keys = _WIRE_KEYS[cls] = frozenset(cls.SCHEMA) | {"v"}
-        if body.keys() != keys:  # (the usual message has exactly its fields: no search)
-            unknown = [k for k in body if k != "v" and k not in cls.SCHEMA]
-            if unknown:
-                raise ProtocolError(f"{cls.kind}: unknown fields {unknown!r:.80}", "unknown_key")
+        unknown = [k for k in body if k != "v" and k not in cls.SCHEMA]
+        if unknown:
+            raise ProtocolError(f"{cls.kind}: unknown fields {unknown!r:.80}", "unknown_key")
         values = {}
         for name, schema in cls.SCHEMA.items():
             if name not in body:
@@ -109,15 +97,7 @@ class Message:
                 values[name] = schema.check(name, body[name], limits)
             except ProtocolError as err:
                 raise ProtocolError(f"{cls.kind}: {err}", err.code) from None
-        # every field is checked and present: the frozen dataclass's __init__ would only
-        # set them one by one through object.__setattr__ (no defaults, no __post_init__)
-        msg = object.__new__(cls)
-        msg.__dict__.update(values)
-        return msg
-
-
-_FIELD_NAMES: dict[type, tuple[str, ...]] = {}  # a message class's fields, in order
-_WIRE_KEYS: dict[type, frozenset[str]] = {}  # the keys of its payload: its fields and "v"
+        return cls(**values)
 
 
 RESTARTS = ("keep", "fresh")
@@ -394,138 +374,8 @@ def _is_id(text: str) -> bool:
     return text.isascii() and text.isdigit() and len(text) <= 7 and int(text) < MAX_ROBOTS
 
 
-# --- the messages of every tick, checked inline ----------------------------------------------
-# An observation (each robot, each tick) and a choice (the hub, once a robot a tick) are
-# checked here in one function each, without the generic loop over field schemas: the same
-# rules, written out (measured: the generic decode was the largest part of a robot's tick
-# after its policy). Each accepts only what Message.decode's generic path accepts, with the
-# same values; anything it does not accept in full goes to the generic path, which then
-# refuses it with its reason (or accepts it: an int subclass, say). tests/unit/test_protocol.py
-# checks both paths agree on valid, near-valid and random payloads.
-
-_OBS_KEYS = 8  # its 7 fields and "v"
-_CHOICE_KEYS = 8
-
-
-def _fast_numbers(value, lo: float, hi: float, n_tasks: int | None) -> list[float] | None:
-    """Numbers(lo, hi).check, or None where it would not accept ``value`` as it is."""
-    if type(value) is not list:
-        return None
-    n = len(value)
-    if not 0 < n <= MAX_TASKS or (n_tasks is not None and n != n_tasks):
-        return None
-    out = []
-    for v in value:
-        kind = type(v)
-        if kind is float:
-            if not lo <= v <= hi or v - v != 0.0:  # (v - v is nan for inf and nan)
-                return None
-            out.append(v)
-        elif kind is int:
-            if not lo <= v <= hi:
-                return None
-            out.append(float(v))
-        else:
-            return None
-    return out
-
-
-def _fast_id(value, hi: int, known: int | None) -> bool:
-    return type(value) is int and 0 <= value <= (hi if known is None else min(hi, known - 1))
-
-
-def _fast_task(value, known: int | None) -> bool:
-    hi = MAX_TASKS - 1 if known is None else min(MAX_TASKS - 1, known - 1)
-    return type(value) is int and -1 <= value <= hi
-
-
-def _fast_obs(body: dict, limits: Limits):
-    if len(body) != _OBS_KEYS or body.get("v") != VERSION:
-        return None
-    try:
-        tick, robot, loads = body["tick"], body["robot"], body["loads"]
-        fb_tick, fb_task = body["feedback_tick"], body["feedback_task"]
-        fb_reward, fb_performed = body["feedback_reward"], body["feedback_performed"]
-    except KeyError:
-        return None
-    if not (
-        type(tick) is int
-        and 0 <= tick <= MAX_TICK
-        and _fast_id(robot, MAX_ROBOTS - 1, limits.n_robots)
-        and type(fb_tick) is int
-        and -1 <= fb_tick <= MAX_TICK
-        and _fast_task(fb_task, limits.n_tasks)
-        and type(fb_reward) is int
-        and 0 <= fb_reward <= 1
-        and _fast_task(fb_performed, limits.n_tasks)
-    ):
-        return None
-    loads = _fast_numbers(loads, 0.0, math.inf, limits.n_tasks)
-    if loads is None:
-        return None
-    msg = object.__new__(Obs)
-    msg.__dict__.update(
-        tick=tick,
-        robot=robot,
-        loads=loads,
-        feedback_tick=fb_tick,
-        feedback_task=fb_task,
-        feedback_reward=fb_reward,
-        feedback_performed=fb_performed,
-    )
-    return msg
-
-
-def _fast_delay(value) -> float | None:
-    kind = type(value)
-    if kind is float:
-        return value if 0.0 <= value <= MAX_DELAY_MS else None
-    if kind is int:
-        return float(value) if 0 <= value <= MAX_DELAY_MS else None
-    return None
-
-
-def _fast_choice(body: dict, limits: Limits):
-    if len(body) != _CHOICE_KEYS or body.get("v") != VERSION:
-        return None
-    try:
-        tick, robot, task, state = body["tick"], body["robot"], body["task"], body["state"]
-        obs_delay, choice_delay, nonce = (
-            body["obs_delay_ms"],
-            body["choice_delay_ms"],
-            body["nonce"],
-        )
-    except KeyError:
-        return None
-    if not (
-        type(tick) is int
-        and 0 <= tick <= MAX_TICK
-        and _fast_id(robot, MAX_ROBOTS - 1, limits.n_robots)
-        and _fast_task(task, limits.n_tasks)
-        and type(nonce) is int
-        and 0 <= nonce <= 2**63 - 1
-    ):
-        return None
-    obs_delay, choice_delay = _fast_delay(obs_delay), _fast_delay(choice_delay)
-    state = _fast_numbers(state, -math.inf, math.inf, limits.n_tasks)
-    if obs_delay is None or choice_delay is None or state is None:
-        return None
-    msg = object.__new__(Choice)
-    msg.__dict__.update(
-        tick=tick,
-        robot=robot,
-        task=task,
-        state=state,
-        obs_delay_ms=obs_delay,
-        choice_delay_ms=choice_delay,
-        nonce=nonce,
-    )
-    return msg
-
-
-_FAST_DECODE = {Obs: _fast_obs, Choice: _fast_choice}
-
-
+_FAST_DECODE = {Obs: partial(fastwire.obs, Obs, VERSION, MAX_ROBOTS, MAX_TICK)}  # inline checks
+_FAST_DECODE[Choice] = partial(fastwire.choice, Choice, VERSION, MAX_ROBOTS, MAX_TICK, MAX_DELAY_MS)
 BY_KIND = {cls.kind: cls for cls in (Hello, Choice, Report, Welcome, Refuse, Obs, Kill, Control)}
 FROM_ROBOTS = {cls.kind: cls for cls in (Hello, Choice, Report)}
 TO_ROBOTS = {cls.kind: cls for cls in (Welcome, Refuse, Obs, Kill, Control)}

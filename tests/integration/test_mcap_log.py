@@ -342,7 +342,7 @@ def _log_bytes(path, fast: bool, many: bool) -> tuple[bytes, dict]:
 
 @pytest.mark.parametrize("many", [False, True])
 def test_the_fast_message_path_writes_the_same_bytes_as_mcap(tmp_path, many):
-    """The recorder's own message appender (environment.recorder._MessageAppender) is in use,
+    """The recorder's own message appender (environment.mcap_append.MessageAppender) is in use,
     and gives the file the mcap writer's add_message gives, byte for byte, statistics and
     indexes included; write_many is write, record by record."""
     probe = Recorder(tmp_path / "probe.mcap")
