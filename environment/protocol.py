@@ -16,10 +16,12 @@ from __future__ import annotations
 import dataclasses
 import re
 from dataclasses import dataclass
+from functools import partial
 from typing import ClassVar
 
 import msgpack
 
+from environment import fastwire
 from environment.schema import MAX_TASKS as MAX_TASKS
 from environment.schema import MAX_TEXT as MAX_TEXT
 from environment.schema import AnyMap, Bool, Field, Float, Int, Map, Numbers, Text
@@ -76,6 +78,9 @@ class Message:
             ) from None
         if not isinstance(body, dict):
             raise ProtocolError(f"{cls.kind}: expected a map, got {type(body).__name__}", "not_map")
+        fast = _FAST_DECODE.get(cls)
+        if fast is not None and (msg := fast(body, limits)) is not None:
+            return msg
         if body.get("v") != VERSION and not (cls.ANY_VERSION and isinstance(body.get("v"), int)):
             raise ProtocolError(
                 f"{cls.kind}: schema version {body.get('v')!r:.20}, expected {VERSION}",
@@ -371,6 +376,8 @@ def _is_id(text: str) -> bool:
     return text.isascii() and text.isdigit() and len(text) <= 7 and int(text) < MAX_ROBOTS
 
 
+_FAST_DECODE = {Obs: partial(fastwire.obs, Obs, VERSION, MAX_ROBOTS, MAX_TICK)}  # inline checks
+_FAST_DECODE[Choice] = partial(fastwire.choice, Choice, VERSION, MAX_ROBOTS, MAX_TICK, MAX_DELAY_MS)
 BY_KIND = {cls.kind: cls for cls in (Hello, Choice, Report, Welcome, Refuse, Obs, Kill, Control)}
 FROM_ROBOTS = {cls.kind: cls for cls in (Hello, Choice, Report)}
 TO_ROBOTS = {cls.kind: cls for cls in (Welcome, Refuse, Obs, Kill, Control)}

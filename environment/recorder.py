@@ -24,6 +24,7 @@ import orjson
 from mcap.writer import CompressionType, Writer
 
 from environment.digest import SUMMARY, LogDigest
+from environment.mcap_append import MessageAppender
 
 _INT, _NUM, _BOOL = {"type": "integer"}, {"type": "number"}, {"type": "boolean"}
 _INTS, _NUMS = {"type": "array", "items": _INT}, {"type": "array", "items": _NUM}
@@ -198,6 +199,8 @@ class Recorder:
             self._writer.add_metadata("run", run)
             self._digest.metadata("run", run)
         self._writer.flush()  # header and metadata reach the file before any message
+        appender = MessageAppender(self._writer)
+        self._add_message = appender.add if appender.usable else self._writer.add_message
         stop = threading.Event()
         args = (flush_s, self._writer, self._lock, stop)
         flusher = threading.Thread(target=_flush_every, args=args, daemon=True)
@@ -233,7 +236,7 @@ class Recorder:
             channel_id = self._channel(topic, schema)
         data = _encode(message)
         with self._lock:
-            self._writer.add_message(
+            self._add_message(
                 channel_id,
                 log_time_ns,
                 data,
@@ -242,6 +245,31 @@ class Recorder:
             self._count += 1
             if topic != SUMMARY:
                 self._digest.message(topic, log_time_ns, data)
+
+    def write_many(self, records) -> None:
+        """``write(topic, message, log_time_ns=t)`` for each ``(topic, message, t)`` in
+        order, taking the lock once (the environment's journal writes a tick's worth)."""
+        if self._closed:
+            raise ValueError(f"recorder for {self.path} is closed; open a new Recorder")
+        channel_ids = self._channel_ids
+        encoded: list[tuple[str, int, int, bytes]] = []
+        for topic, message, log_time_ns in records:
+            channel_id = channel_ids.get(topic)
+            if channel_id is None:  # its channel record goes after the messages before it
+                self._add_encoded(encoded)
+                encoded = []
+                channel_id = self._channel(topic, None)
+            encoded.append((topic, channel_id, log_time_ns, _encode(message)))
+        self._add_encoded(encoded)
+
+    def _add_encoded(self, encoded: list[tuple[str, int, int, bytes]]) -> None:
+        add, digest = self._add_message, self._digest.message
+        with self._lock:
+            for topic, channel_id, log_time_ns, data in encoded:
+                add(channel_id, log_time_ns, data, log_time_ns)
+                self._count += 1
+                if topic != SUMMARY:
+                    digest(topic, log_time_ns, data)
 
     def _channel(self, topic: str, schema: str | None) -> int:
         name = schema or schema_name_for(topic)
