@@ -17,8 +17,9 @@ from robot.link import NoEnvironment
 from robot.node import GIVE_UP_S, JOIN_TIMEOUT_S, Refused, RobotNode
 
 
-class Stop(Exception):
-    """Raised by the signal handler to unwind the loop cleanly."""
+class Stop(BaseException):
+    """Raised by the signal handler to unwind the loop cleanly (a BaseException: no
+    ``except Exception`` on the way, e.g. around a message decode, may swallow it)."""
 
 
 def run_robot(

@@ -79,10 +79,12 @@ def test_a_robot_lost_on_the_way_ends_the_swarm_with_a_clear_error(swarm, tmp_pa
     meta = read_metadata(tmp_path / "logs" / "lose-r0.mcap")["robots"]
     robots = sorted(json.loads(r)["pid"] for r in meta.values())
     assert len(robots) == 4 and all(pid in _descendants(proc.pid) for pid in robots)
-    os.kill(robots[0], signal.SIGKILL)
+    os.kill(json.loads(meta["0"])["pid"], signal.SIGKILL)  # robot 0's process
     done = swarm.wait(proc, timeout=60)
     assert done.returncode == 4, done.stderr[-2000:]
-    assert "left during the run that just ended" in done.stderr, done.stderr[-2000:]
+    # dead during a run (seen at the next reset) or during a reset: either way, said so
+    said = ("robots 0 left during the run that just ended", "robot 0 died between two runs")
+    assert any(text in done.stderr for text in said), done.stderr[-2000:]
     made = sorted((tmp_path / "logs").glob("lose-r*.mcap"))
     assert 3 <= len(made) < 1000
     for path in made:  # every run made is complete in its log, the last one too
