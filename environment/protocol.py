@@ -253,10 +253,8 @@ class Kill(Message):
 
 @dataclass(frozen=True)
 class Control(Message):
-    """To one robot: ``stop`` ends its run (normally), ``abort`` too (the run never started);
-    ``rejoin``: the environment lost it (a cut link) and asks it to say hello again;
-    ``reset``: a standing swarm's run ended and another follows (the reason names it): the
-    robot forgets the run and says hello as a new robot, its acknowledgement."""
+    """To one robot: ``stop`` ends its run (``abort``: one that never started); ``rejoin``:
+    say hello again (a cut link); ``reset``: another run follows (environment.standing)."""
 
     kind: ClassVar[str] = "control"
     SCHEMA: ClassVar = {"robot": ROBOT, "command": Text(COMMANDS), "reason": Text()}
