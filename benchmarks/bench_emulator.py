@@ -411,10 +411,35 @@ MEASURES = {
 }
 
 # --- Standing swarm (issue 11, item 1) ---------------------------------------------------------
-# The standing swarm (`swarm up --runs R`) adds its figures here: run-to-run overhead, and the
-# emulated paper grid's wall time. Write each as `measure_<name>(robots, ticks, *, warmup)
-# -> dict` (at least "measure", "robots", "ticks_per_s", "startup_s", as _summary gives) and
-# register it in MEASURES above; `--measure` then runs it beside the floors.
+# `--measure standing`: 10 runs of one standing swarm (`swarm up --runs R`) and, beside them,
+# a fresh swarm's start-up, by benchmarks/bench_standing.py (which also times the emulated
+# paper grid both ways: run it for that).
+
+
+def measure_standing(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> dict:
+    import tempfile
+    from pathlib import Path
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_standing import run_to_run
+
+    with tempfile.TemporaryDirectory(prefix="bench-standing-") as tmp:
+        r = run_to_run(robots, 10, 1, Path(tmp))
+    nan = float("nan")
+    return {
+        "measure": "standing",
+        "robots": robots,
+        "ticks_per_s": r["ticks_per_s"],
+        "tick_p50_ms": nan,
+        "tick_p99_ms": nan,
+        "startup_s": r["first_start_s"],
+        "gap_median_ms": 1000 * r["gap_median_s"],
+        "gap_max_ms": 1000 * r["gap_max_s"],
+        "fresh_start_s": r["fresh_start_median_s"],
+    }
+
+
+MEASURES["standing"] = measure_standing
 
 
 def _floor_tick(observations: list, choices: bus.FifoSubscriber, tick: int, alarm=None) -> None:
@@ -599,6 +624,13 @@ def _print_table(results: list[dict]) -> None:
                 print(
                     f"{row['measure']} / {base['measure']} at {row['robots']} robots: {ratio:.2f}"
                 )
+    for row in results:
+        if row["measure"] == "standing":
+            print(
+                f"standing swarm at {row['robots']} robots, 10 runs: last tick to next first tick "
+                f"{row['gap_median_ms']:.0f} ms median, {row['gap_max_ms']:.0f} ms max; "
+                f"a fresh swarm's start-up {row['fresh_start_s']:.2f} s"
+            )
     print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 
