@@ -160,6 +160,14 @@ def _loop(watcher, view, bridge, run_id, connect, deadline, say) -> Outcome:
             bridge.feed(update)
         view.show(watcher, update)
         status, now = watcher.status, time.monotonic()
+        if not said:  # once, whether the run is on already or not yet
+            state = (
+                f"run {run_id} is on"
+                if watcher.env_present
+                else f"waiting for run {run_id} to start"
+            )
+            say(f"swarm watch: connected to {connect}; {state}")
+            said = True
         if status is not None and status["phase"] == "done":
             return Outcome(summary=finished(status))
         if watcher.env_present is False:
@@ -168,9 +176,6 @@ def _loop(watcher, view, bridge, run_id, connect, deadline, say) -> Outcome:
                 return Outcome(error=f"the environment of run {run_id} went away without a summary")
         elif watcher.env_present:
             gone_at = None
-        elif not said:
-            say(f"swarm watch: connected to {connect}; waiting for run {run_id} to start")
-            said = True
         if watcher.env_present is None and status is None and now > deadline:
             return Outcome(
                 error=f"no run {run_id} at {connect}: check --run-id (swarm up prints it) "
