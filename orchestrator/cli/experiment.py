@@ -30,6 +30,16 @@ def _floats(text: str, option: str) -> tuple[float, ...]:
     return values
 
 
+def make_out(out: Path) -> None:
+    """The experiment's output directory, made if need be; a usage error naming --out if not."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise typer.BadParameter(
+            f"cannot create {out}: {err.strerror}", param_hint="'--out'"
+        ) from None
+
+
 def _names(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
     values = tuple(x.strip() for x in text.split(",") if x.strip())
     bad = [v for v in values if v not in allowed]
@@ -118,12 +128,7 @@ def paper(
         raise typer.BadParameter(
             "the grid is empty: give --static or some --lambdas", param_hint="'--lambdas'"
         )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise typer.BadParameter(
-            f"cannot create {out}: {err.strerror}", param_hint="'--out'"
-        ) from None
+    make_out(out)
     from orchestrator.cli.tables import print_claims
     from orchestrator.experiments import claims as cl
     from orchestrator.experiments.report import report

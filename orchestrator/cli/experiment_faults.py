@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli.experiment import _floats, _names, _policies, app
+from orchestrator.cli.experiment import _floats, _names, _policies, app, make_out
 from orchestrator.experiments import faults as fx
 
 
@@ -62,12 +62,7 @@ def faults(
     )
     if not plan.cells():
         raise typer.BadParameter("the grid is empty: give --static or some --lambdas")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise typer.BadParameter(
-            f"cannot create {out}: {err.strerror}", param_hint="'--out'"
-        ) from None
+    make_out(out)
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli.experiment import _names, _policies, app
+from orchestrator.cli.experiment import _names, _policies, app, make_out
 from orchestrator.cli.options import parse_loads
 from orchestrator.experiments import latency as lx
 
@@ -103,12 +103,7 @@ def latency(
         emulate_levels=emulated,
         emulate_runs=emulate_runs,
     )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise typer.BadParameter(
-            f"cannot create {out}: {err.strerror}", param_hint="'--out'"
-        ) from None
+    make_out(out)
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 

@@ -13,7 +13,6 @@ the simulator) and asynchronously (where only the emulator can go).
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -256,13 +255,9 @@ def row(r: Result) -> dict:
 
 
 def write_csv(results: Sequence[Result], path: Path) -> Path:
-    with open(path, "w", newline="") as f:
-        out = csv.DictWriter(f, fieldnames=COLUMNS)
-        out.writeheader()
-        for r in results:
-            out.writerow({k: "" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)
-                          for k, v in row(r).items()})  # fmt: skip
-    return path
+    from orchestrator.experiments.results import write_rows
+
+    return write_rows((row(r) for r in results), COLUMNS, path)
 
 
 def robustness(results: Sequence[Result]) -> list[dict]:

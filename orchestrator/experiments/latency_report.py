@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -11,13 +10,9 @@ from orchestrator.experiments.latency import COLUMNS, lag_ticks
 
 
 def write_csv(rows: Sequence[dict], path: Path) -> Path:
-    with open(path, "w", newline="") as f:
-        out = csv.DictWriter(f, fieldnames=COLUMNS)
-        out.writeheader()
-        for r in rows:
-            out.writerow({k: "" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)
-                          for k, v in r.items()})  # fmt: skip
-    return path
+    from orchestrator.experiments.results import write_rows
+
+    return write_rows(rows, COLUMNS, path)
 
 
 def _lines(rows: Sequence[dict]) -> list[str]:

@@ -49,11 +49,16 @@ def row(o: Outcome) -> dict:
 
 
 def write_csv(outcomes: Sequence[Outcome], path: Path) -> Path:
+    return write_rows((row(o) for o in outcomes), COLUMNS, path)
+
+
+def write_rows(rows, columns: Sequence[str], path: Path) -> Path:
+    """An experiment's results.csv: floats to 6 significant digits, None as empty."""
     with open(path, "w", newline="") as f:
-        out = csv.DictWriter(f, fieldnames=COLUMNS)
+        out = csv.DictWriter(f, fieldnames=columns)
         out.writeheader()
-        for o in outcomes:
-            out.writerow({k: _cell(v) for k, v in row(o).items()})
+        for r in rows:
+            out.writerow({k: _cell(v) for k, v in r.items()})
     return path
 
 
