@@ -24,6 +24,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
 _S11 = np.uint64(11)
 _TWO_PI = 2.0 * np.pi
+_INV_2_53 = 1.0 / 9007199254740992.0
 
 
 class Purpose(IntEnum):
@@ -48,6 +49,24 @@ def _mix(x: np.ndarray) -> np.ndarray:
     x = (x ^ (x >> _S30)) * _M1
     x = (x ^ (x >> _S27)) * _M2
     return x ^ (x >> _S31)
+
+
+_M1_INT, _M2_INT = 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
+TINY = 16  # keys of at most this many elements hash in Python ints (a robot process's draws)
+
+
+def _mix_int(x: int) -> int:
+    """:func:`_mix` of one Python int in [0, 2**64): the same bits (exact modulo 2**64)."""
+    x = ((x ^ (x >> 30)) * _M1_INT) & _MASK64
+    x = ((x ^ (x >> 27)) * _M2_INT) & _MASK64
+    return x ^ (x >> 31)
+
+
+def _tiny_bits(key: np.ndarray, step: int) -> list[int]:
+    """The bits of :func:`bits` for a small uint64 ``key``, flat, as Python ints: eight numpy
+    calls on a handful of elements cost more than the integer arithmetic (about 10 us
+    against 1 us for one robot's draw)."""
+    return [_mix_int((k + step) & _MASK64) for k in key.ravel().tolist()]
 
 
 def _mix_inplace(x: np.ndarray) -> np.ndarray:
@@ -128,7 +147,10 @@ class DeferredKey:
 def bits(key: np.ndarray, tick) -> np.ndarray:
     """64 random bits per element of ``key`` at ``tick``."""
     if isinstance(tick, int | np.integer):  # the usual case: the offset in Python ints
-        step = np.uint64((int(tick) + 1) * _GOLDEN_INT & _MASK64)
+        step_int = (int(tick) + 1) * _GOLDEN_INT & _MASK64
+        if type(key) is np.ndarray and key.size <= TINY and key.dtype == np.uint64:
+            return np.array(_tiny_bits(key, step_int), dtype=np.uint64).reshape(key.shape)
+        step = np.uint64(step_int)
     else:
         with np.errstate(over="ignore"):
             step = (_u64(tick) + np.uint64(1)) * _GOLDEN
@@ -137,10 +159,19 @@ def bits(key: np.ndarray, tick) -> np.ndarray:
 
 def uniform(key: np.ndarray, tick) -> np.ndarray:
     """U[0, 1) float64 per element of ``key`` at ``tick`` (53 random bits)."""
+    if (
+        type(key) is np.ndarray
+        and key.size <= TINY
+        and key.dtype == np.uint64
+        and isinstance(tick, int | np.integer)
+    ):  # (bits >> 11) < 2**53 converts exactly, and the scaling is by a power of two
+        step = (int(tick) + 1) * _GOLDEN_INT & _MASK64
+        u = [(b >> 11) * _INV_2_53 for b in _tiny_bits(key, step)]
+        return np.array(u, dtype=np.float64).reshape(key.shape)
     b = bits(key, tick)
     np.right_shift(b, _S11, out=b)
     u = b.view(np.int64).astype(np.float64)  # < 2**53: exact, and int64 converts faster
-    u *= 1.0 / 9007199254740992.0
+    u *= _INV_2_53
     return u
 
 

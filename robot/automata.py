@@ -18,6 +18,7 @@ from robot.policy import Feedback, Policy, RobotKeys, check_selection
 from robot.selection import select
 
 SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
+TINY_CELLS = 16  # and below this, one robot's, in Python floats
 SOURCE_LRI = "de Lope, Maravall, Quinonez, Robotics and Autonomous Systems, 2013, eqs. 5-10"
 SOURCE_LRP = (
     "K. S. Narendra, M. A. L. Thathachar, Learning Automata: An Introduction, Prentice Hall, "
@@ -104,6 +105,9 @@ def update_probabilities(
     """
     n_tasks = probabilities.shape[-1]
     task = np.asarray(task)
+    reward = np.asarray(reward)
+    if probabilities.size <= TINY_CELLS and task.shape == reward.shape == probabilities.shape[:-1]:
+        return _update_tiny(probabilities, task, reward, float(learning_rate), out)
     rate = learning_rate * (np.asarray(reward, dtype=np.float64) * (task >= 0))
     keep = 1.0 - rate
     if probabilities.size <= SMALL_CELLS:  # one robot: fewer calls, the same operations
@@ -117,6 +121,23 @@ def update_probabilities(
     for j in range(n_tasks):
         column = np.multiply(probabilities[..., j], keep, out=out[..., j])
         column += np.multiply(small == j, rate)  # rate or +0.0: as np.where(mask, rate, 0)
+    return out
+
+
+def _update_tiny(probabilities, task, reward, learning_rate: float, out):
+    """update_probabilities for one robot, in Python floats: the same products and sums in
+    the same order (the bool mask and reward as 0.0/1.0 factors, as numpy casts them)."""
+    n_tasks = probabilities.shape[-1]
+    rows = probabilities.reshape(-1, n_tasks).tolist()
+    done = []
+    for row, t, r in zip(rows, task.reshape(-1).tolist(), reward.reshape(-1).tolist(), strict=True):
+        rate = learning_rate * (float(r) * (1.0 if t >= 0 else 0.0))
+        keep = 1.0 - rate
+        done.append([p * keep + (1.0 if j == t else 0.0) * rate for j, p in enumerate(row)])
+    result = np.array(done, dtype=np.float64).reshape(probabilities.shape)
+    if out is None:
+        return result
+    out[...] = result
     return out
 
 

@@ -99,6 +99,14 @@ SMALL_CELLS = 64
 
 
 def _select_max_compact(scores, tie_key, tick, may_idle):
+    if scores.size <= TINY_CELLS and scores.ndim:
+        choice = _select_max_tiny(scores, tie_key, tick, may_idle)
+        if choice is not None:
+            return choice
+    return _select_max_small(scores, tie_key, tick, may_idle)
+
+
+def _select_max_small(scores, tie_key, tick, may_idle):
     best = scores.max(axis=-1)
     is_best = scores == best[..., None]
     choice = is_best.argmax(axis=-1)
@@ -115,6 +123,14 @@ def _select_max_compact(scores, tie_key, tick, may_idle):
 
 
 def _select_random_compact(scores, key, tick, may_idle):
+    if scores.size <= TINY_CELLS and scores.ndim:
+        choice = _select_random_tiny(scores, key, tick, may_idle)
+        if choice is not None:
+            return choice
+    return _select_random_small(scores, key, tick, may_idle)
+
+
+def _select_random_small(scores, key, tick, may_idle):
     n_tasks = scores.shape[-1]
     cumulative = np.cumsum(scores, axis=-1)  # in task order, as the batch path adds them
     u = streams.uniform(key, tick)
@@ -124,3 +140,62 @@ def _select_random_compact(scores, key, tick, may_idle):
     if may_idle:
         return np.where(choice >= n_tasks, -1, choice).astype(np.int64)
     return np.minimum(choice, n_tasks - 1).astype(np.int64)
+
+
+# --- one robot, in Python floats ---------------------------------------------------------------
+# A robot process's (1, K) scores: each numpy call costs about a microsecond whatever its size,
+# so for a few cells the same comparisons and the same additions, in the same order, are done
+# on Python floats (IEEE doubles, as numpy's): the same choices. A NaN score (whose order
+# Python's max() and numpy's maximum treat differently) goes to the numpy path above.
+
+TINY_CELLS = 16
+
+
+def _select_max_tiny(scores, tie_key, tick, may_idle):
+    n_tasks = scores.shape[-1]
+    rows = scores.reshape(-1, n_tasks).tolist()
+    choice, tied = [], []
+    for row in rows:
+        total = sum(row)
+        if total != total:  # a NaN (or inf - inf): the numpy path decides
+            return None
+        best = max(row)
+        positive = best > 0
+        tie = row.count(best) > 1 and (positive or not may_idle)
+        tied.append(tie)
+        choice.append(row.index(best) if positive or not may_idle else -1)
+    if any(tied):  # the draws of the rows that tie, as the numpy path makes them
+        whole = all(tied) and type(tie_key) is np.ndarray and tie_key.shape == scores.shape
+        keys = tie_key if whole else tie_key[np.array(tied).reshape(scores.shape[:-1])]
+        draws = iter(streams.uniform(keys, tick).reshape(-1, n_tasks).tolist())
+        for i, tie in enumerate(tied):
+            if tie:
+                draw, row = next(draws), rows[i]
+                best = max(row)
+                at_best = [d if v == best else -1.0 for v, d in zip(row, draw, strict=True)]
+                choice[i] = at_best.index(max(at_best))
+    return np.array(choice, dtype=np.int64).reshape(scores.shape[:-1])
+
+
+def _select_random_tiny(scores, key, tick, may_idle):
+    n_tasks = scores.shape[-1]
+    rows = scores.reshape(-1, n_tasks).tolist()
+    draws = streams.uniform(key, tick).reshape(-1).tolist()
+    if len(draws) != len(rows):
+        return None  # a key that broadcasts: the numpy path
+    choice = []
+    for row, u in zip(rows, draws, strict=True):
+        cumulative, partial = [], 0.0
+        for j, v in enumerate(row):
+            partial = v if j == 0 else partial + v  # in task order, as np.cumsum adds them
+            cumulative.append(partial)
+        if partial != partial:  # a NaN (or inf - inf): the numpy path decides
+            return None
+        if may_idle:
+            u *= max(1.0, partial)
+        picked = sum(1 for c in cumulative if c <= u)
+        if may_idle:
+            choice.append(-1 if picked >= n_tasks else picked)
+        else:
+            choice.append(min(picked, n_tasks - 1))
+    return np.array(choice, dtype=np.int64).reshape(scores.shape[:-1])

@@ -17,6 +17,7 @@ from robot.policy import Feedback, Policy, RobotKeys, check_selection
 from robot.selection import select
 
 SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
+TINY_CELLS = 16  # and below this, one robot's, in Python floats
 SOURCE_FIXED = (
     "E. Bonabeau, G. Theraulaz, J.-L. Deneubourg, 'Quantitative study of the fixed threshold "
     "model for the regulation of division of labour in insect societies', Proc. R. Soc. Lond. B "
@@ -112,6 +113,21 @@ def update_thresholds(
     """
     n_tasks = thresholds.shape[-1]
     performed = np.asarray(performed)
+    if thresholds.size <= TINY_CELLS and performed.shape == thresholds.shape[:-1]:
+        # one robot, in Python floats: the same additions and clipping (max, then min: as
+        # np.clip, NaN included), without a numpy call per step (robot.selection)
+        lo, hi = float(theta_min), float(theta_max)
+        down, up = -float(sigma), float(sigma)
+        rows = thresholds.reshape(-1, n_tasks).tolist()
+        done = [
+            [min(max(t + (down if j == p else up), lo), hi) for j, t in enumerate(row)]
+            for row, p in zip(rows, performed.reshape(-1).tolist(), strict=True)
+        ]
+        result = np.array(done, dtype=np.float64).reshape(thresholds.shape)
+        if out is None:
+            return result
+        out[...] = result
+        return out
     if thresholds.size <= SMALL_CELLS:  # one robot: fewer calls, the same steps (+-sigma)
         step = np.where(performed[..., None] == np.arange(n_tasks), -sigma, sigma)
         updated = np.add(thresholds, step, out=out)

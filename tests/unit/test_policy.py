@@ -5,6 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from environment import streams
 from robot import automata, threshold
 from robot import selection as core
 from robot.policy import Feedback, RobotKeys
@@ -179,3 +180,67 @@ def test_the_compact_path_for_few_robots_equals_the_batch_path(
             np.tile(p, (big, 1)), np.tile(performed, big), np.tile(reward, big), 0.2
         )[:3],
     )
+
+
+# A robot process's (1, K) call takes the Python-float path; the same input through the numpy
+# path must give the same bits, edge values included (ties, zeros, signed zeros, inf, NaN).
+edgy = st.sampled_from([0.0, -0.0, 0.25, 0.5, 1.0, 1e-300, 1e300, np.inf, -np.inf, np.nan])
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    scores=hnp.arrays(
+        np.float64, st.sampled_from([(1, K), (3, K), (2, 2, 3), (1, 1)]), elements=edgy
+    ),
+    may_idle=st.booleans(),
+    tick=st.integers(0, 2**40),
+    seed=st.integers(0, 2**63 - 1),
+)
+def test_the_python_float_path_of_one_robot_equals_the_numpy_path(scores, may_idle, tick, seed):
+    lead, n_tasks = scores.shape[:-1], scores.shape[-1]
+    ids = np.arange(int(np.prod(lead))).reshape(lead) if lead else np.array(0)
+    tie_key = streams.stream_key(seed, 0, streams.Purpose.TIE_BREAK, robot=ids[..., None],
+                                 task=np.arange(n_tasks))  # fmt: skip
+    key = streams.stream_key(seed, 0, streams.Purpose.SELECT, robot=ids)
+    for tiny, small, k in (
+        (core._select_max_tiny, core._select_max_small, tie_key),
+        (core._select_random_tiny, core._select_random_small, key),
+    ):
+        fast = tiny(scores, k, tick, may_idle)
+        if fast is not None:  # None: it hands a NaN to the numpy path
+            np.testing.assert_array_equal(fast, small(scores, k, tick, may_idle))
+            assert fast.dtype == np.int64 and fast.shape == lead
+    finite_scores = np.nan_to_num(scores, nan=0.5, posinf=7.0, neginf=0.0)
+    for tiny, small, k in (
+        (core._select_max_tiny, core._select_max_small, tie_key),
+        (core._select_random_tiny, core._select_random_small, key),
+    ):
+        np.testing.assert_array_equal(
+            tiny(finite_scores, k, tick, may_idle), small(finite_scores, k, tick, may_idle)
+        )
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    state=hnp.arrays(np.float64, st.sampled_from([(1, K), (3, K), (2, 1)]), elements=edgy),
+    data=st.data(),
+    sigma=st.sampled_from([0.0, 0.5, 1.0, 3.0]),
+    lam=st.floats(0.01, 0.99),
+)
+def test_the_python_float_learning_of_one_robot_equals_the_numpy_path(state, data, sigma, lam):
+    lead, n_tasks = state.shape[:-1], state.shape[-1]
+    task = data.draw(hnp.arrays(np.int64, lead, elements=st.integers(-1, n_tasks - 1)))
+    reward = data.draw(hnp.arrays(np.int8, lead, elements=st.integers(0, 1)))
+    m = 64 // state.size + 1  # copies along the first axis: past the small paths
+    tiled, tasks, rewards = (np.concatenate([x] * m, axis=0) for x in (state, task, reward))
+    rows = lead[0]
+    np.testing.assert_array_equal(
+        threshold.update_thresholds(state, task, sigma, 1.0, 100.0),
+        threshold.update_thresholds(tiled, tasks, sigma, 1.0, 100.0)[:rows],
+    )
+    np.testing.assert_array_equal(
+        automata.update_probabilities(state, task, reward, lam),
+        automata.update_probabilities(tiled, tasks, rewards, lam)[:rows],
+    )
+    out = state.copy()  # out= updates in place and returns it
+    assert threshold.update_thresholds(out, task, sigma, 1.0, 100.0, out=out) is out

@@ -65,3 +65,24 @@ def test_scalar_and_broadcast_coordinates_work_as_the_emulator_uses_them():
     assert np.size(scalar) == 1 and 0 <= float(np.ravel(streams.uniform(scalar, 1))[0]) < 1
     many = streams.stream_key(5, 0, Purpose.SELECT, robot=np.arange(10))
     assert streams.uniform(many, 9)[3] == streams.uniform(one, 9)[0]
+
+
+@given(
+    seed=seeds,
+    tick=st.one_of(st.integers(0, 10**6), st.integers(-(2**62), 2**62)),
+    n=st.integers(0, streams.TINY),
+    shape=st.sampled_from(["flat", "row", "column"]),
+)
+def test_a_few_draws_in_python_ints_equal_the_numpy_path(seed, tick, n, shape):
+    """A robot's handful of draws is hashed in Python ints; a batch in numpy: the same bits."""
+    key = streams.stream_key(seed, 0, Purpose.SELECT, robot=np.arange(n))
+    key = {"flat": key, "row": key[None, :], "column": key[:, None]}[shape]
+    batch = np.tile(key.ravel(), streams.TINY + 1)  # past TINY: the numpy path
+    bits = streams.bits(key, tick)
+    assert bits.shape == key.shape and bits.dtype == np.uint64
+    np.testing.assert_array_equal(bits.ravel(), streams.bits(batch, tick)[:n])
+    u = streams.uniform(key, tick)
+    assert u.shape == key.shape and u.dtype == np.float64
+    np.testing.assert_array_equal(
+        u.ravel().view(np.uint64), streams.uniform(batch, tick)[:n].view(np.uint64)
+    )
