@@ -34,6 +34,19 @@ class LogDigest:
         self._messages.update(head + _TIME_LENGTH.pack(log_time_ns, len(data)) + data)
         self.count += 1
 
+    def messages(self, records) -> None:
+        """``message(topic, t, data)`` for each ``(topic, t, data)``: one hash update for the
+        batch (a hash of the frames joined is the hash of them one by one)."""
+        frames, heads, pack = [], self._topic_frames, _TIME_LENGTH.pack
+        for topic, log_time_ns, data in records:
+            head = heads.get(topic)
+            if head is None:
+                t = topic.encode()
+                head = heads[topic] = struct.pack(">I", len(t)) + t
+            frames += (head, pack(log_time_ns, len(data)), data)
+        self._messages.update(b"".join(frames))
+        self.count += len(records)
+
     def hexdigest(self) -> str:
         meta = hashlib.sha256()
         for name in sorted(self._metadata):

@@ -35,6 +35,12 @@ class SentObservations:
     def put(self, tick: int, robot: int, row: list[float], feedback: Feedback) -> None:
         self._by_tick[tick][robot] = (row, feedback)
 
+    def put_many(self, tick: int, items) -> None:
+        """``put(tick, robot, row, feedback)`` for each ``(robot, row, feedback)``."""
+        opened = self._by_tick[tick]
+        for robot, row, fb in items:
+            opened[robot] = (row, fb)
+
     def get(self, tick: int, robot: int) -> tuple[list[float], Feedback] | None:
         return self._by_tick.get(tick, {}).get(robot)
 

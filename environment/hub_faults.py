@@ -81,9 +81,10 @@ class FaultDuties:
             self._fault(f"partition_{what}", None, partition=index, robots=robots)
         seen = tick - self.timing.obs_lag
         sent = set()
-        for robot in ids.tolist():
-            self.sent.put(tick, robot, stimulus[robot].tolist(), self.feedback.get(robot, NONE))
-        for robot in ids.tolist():
+        members, rows, feedback = ids.tolist(), stimulus.tolist(), self.feedback
+        self.sent.put_many(tick, ((r, rows[r], feedback.get(r, NONE)) for r in members))
+        cut, lost = cut.tolist(), lost.tolist()  # (numpy scalars cost more to read one by one)
+        for robot in members:
             then = self.sent.get(seen, robot) if seen >= 0 else None
             if then is None:  # nothing to see yet (the first ticks of a lag), or not a member then
                 continue
@@ -102,7 +103,7 @@ class FaultDuties:
                 pub = self.obs_pubs[robot] = bus.declare_hub_publisher(
                     self.session, wire.to_robot_key(self.run_id, robot, "obs")
                 )
-            payload = wire.Obs(seen, robot, row, *fb).encode()
+            payload = wire.Obs.pack(seen, robot, row, fb)
             pub.put(payload)
             self.counters.obs_sent += 1
             if self.injection.duplicate_obs(robot, tick):

@@ -27,9 +27,13 @@ class Journal:
         self.pub_status = bus.declare_hub_publisher(session, wire.topic_key(run_id, "status"))
         self._status_at = 0.0
         self._queued: list[tuple[str, dict, int]] = []
+        self._topics: dict[int, tuple[str, str, str]] = {}  # robot -> its obs, state, choice
+        self._faults = False  # a fault record is queued
 
     def record(self, topic: str, body: dict) -> None:
         self._queued.append((topic, body, time.time_ns()))
+        if topic == records.FAULT:
+            self._faults = True  # flush publishes it to watchers too
 
     def fault(self, tick: int, kind: str, robot: int | None = None, detail: dict | None = None):
         self.record(records.FAULT, records.fault(tick, kind, robot, detail))
@@ -37,23 +41,29 @@ class Journal:
     def decision(self, robot: int, tick: int, task: int, state, sent, **flags) -> None:
         """A robot's decision for ``tick``: the observation it answered (``sent``, if still
         known), the state it decided with (if well formed) and its choice with ``flags``."""
+        topics = self._topics.get(robot)
+        if topics is None:
+            topics = self._topics[robot] = tuple(
+                records.robot_topic(robot, kind) for kind in ("obs", "state", "choice")
+            )
+        now, queued = time.time_ns(), self._queued
         if sent is not None:
             row, (fb_tick, credited, reward, performed) = sent
             fb = {"performed": performed, "credited": credited, "reward": reward}
-            obs = records.obs(tick, row, feedback_tick=fb_tick, **fb)
-            self.record(records.robot_topic(robot, "obs"), obs)
+            queued.append((topics[0], records.obs(tick, row, feedback_tick=fb_tick, **fb), now))
         if isinstance(state, list) and len(state) == self.n_tasks:
-            body = records.state(tick, self.state_name, state)
-            self.record(records.robot_topic(robot, "state"), body)
-        self.record(records.robot_topic(robot, "choice"), records.choice(tick, task, **flags))
+            queued.append((topics[1], records.state(tick, self.state_name, state), now))
+        queued.append((topics[2], records.choice(tick, task, **flags), now))
 
     def flush(self) -> None:
         if not self._queued:
             return
         self.recorder.write_many(self._queued)
-        for topic, body, _ in self._queued:
-            if topic == records.FAULT:
-                self.pub_fault.put(json.dumps(body))
+        if self._faults:
+            for topic, body, _ in self._queued:
+                if topic == records.FAULT:
+                    self.pub_fault.put(json.dumps(body))
+            self._faults = False
         self._queued.clear()
 
     def seal(self, summary: dict, signer=None) -> None:

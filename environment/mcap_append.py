@@ -83,3 +83,35 @@ class MessageAppender:
         buffer.write(data)
         if offset + len(head) + len(data) > self.chunk_size:
             self.finalize()
+
+    def add_many(self, records) -> None:
+        """``add(channel, t, data, t)`` for each ``(channel, t, data)``, in order: the same
+        bytes, statistics and indexes, the writer's state looked up once for the batch."""
+        stats, chunk, pack, limit = self.stats, self.chunk, _MESSAGE_HEAD.pack, self.chunk_size
+        counts, indices = stats.channel_message_counts, chunk.message_indices
+        buffer = chunk.record_writer._buffer
+        for channel_id, log_time, data in records:
+            if stats.message_count == 0 or log_time < stats.message_start_time:
+                stats.message_start_time = log_time
+            if log_time > stats.message_end_time:
+                stats.message_end_time = log_time
+            counts[channel_id] += 1
+            stats.message_count += 1
+            if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+                chunk.message_start_time = log_time
+            if log_time > chunk.message_end_time:
+                chunk.message_end_time = log_time
+            offset = buffer.tell()
+            index = indices.get(channel_id)
+            if not index:
+                index = indices[channel_id] = MessageIndex(channel_id, [])
+            index.records.append((log_time, offset))
+            chunk.num_messages += 1
+            size = len(data)
+            buffer.write(
+                pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + size, channel_id, 0, log_time, log_time)
+            )
+            buffer.write(data)
+            if offset + _MESSAGE_HEAD.size + size > limit:
+                self.finalize()
+                buffer = chunk.record_writer._buffer  # a finished chunk's buffer is replaced

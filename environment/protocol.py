@@ -21,6 +21,17 @@ from typing import ClassVar
 import msgpack
 
 from environment import fastwire
+from environment.keys import _RUN_ID
+from environment.keys import MAX_ROBOTS as MAX_ROBOTS
+from environment.keys import PREFIX as PREFIX
+from environment.keys import RUN_ID_FORM as RUN_ID_FORM
+from environment.keys import alive_key as alive_key
+from environment.keys import check_run_id as check_run_id
+from environment.keys import parse_robot_key as parse_robot_key
+from environment.keys import robot_key as robot_key
+from environment.keys import run_of_env_key as run_of_env_key
+from environment.keys import to_robot_key as to_robot_key
+from environment.keys import topic_key as topic_key
 from environment.schema import MAX_TASKS as MAX_TASKS
 from environment.schema import MAX_TEXT as MAX_TEXT
 from environment.schema import AnyMap, Bool, Field, Float, Int, Map, Numbers, Text
@@ -29,10 +40,8 @@ from environment.schema import ProtocolError as ProtocolError
 
 VERSION = 3  # 2: every field checked, the process nonce, the policy contract's feedback;
 # 3: hello's address, rejoin and restart; control's rejoin and abort; kill's restart_after
-PREFIX = "swarm"
 MAX_PAYLOAD = 64 * 1024  # bytes: larger payloads are refused (and counted) before decoding
 HUB_DROP_BYTES = 1 << 20  # and the hub's Zenoh low_pass_filter drops these unseen
-MAX_ROBOTS = 1_000_000
 MAX_TICK = 2**62
 MAX_DELAY_MS = 3_600_000.0
 _UNPACK_LIMITS = dict(
@@ -237,6 +246,16 @@ class Obs(Message):
     feedback_reward: int
     feedback_performed: int
 
+    @staticmethod
+    def pack(tick: int, robot: int, loads: list[float], feedback: tuple) -> bytes:
+        """``Obs(tick, robot, loads, *feedback).encode()``, without making the message: the
+        hub's per-robot send (tests/unit/test_protocol.py holds the bytes equal)."""
+        fb_tick, fb_task, fb_reward, fb_performed = feedback
+        body = {"tick": tick, "robot": robot, "loads": loads, "feedback_tick": fb_tick}
+        body |= {"feedback_task": fb_task, "feedback_reward": fb_reward}
+        body |= {"feedback_performed": fb_performed, "v": VERSION}
+        return msgpack.packb(body, use_bin_type=True)
+
 
 @dataclass(frozen=True)
 class Kill(Message):
@@ -262,39 +281,7 @@ class Control(Message):
     reason: str
 
 
-# --- key expressions ------------------------------------------------------------------------
-
-
-def robot_key(run: str, robot: int | str, kind: str) -> str:
-    """Robot to environment: ``swarm/<run>/robot/<id>/{hello,choice,report}``."""
-    return f"{PREFIX}/{run}/robot/{robot}/{kind}"
-
-
-def to_robot_key(run: str, robot: int | str, kind: str) -> str:
-    """Environment to one robot: ``swarm/<run>/to/<id>/{welcome,refuse,obs,kill,control}``."""
-    return f"{PREFIX}/{run}/to/{robot}/{kind}"
-
-
-def alive_key(run: str, robot: int | str) -> str:
-    """Liveliness token of a robot (or ``env``): present while its process lives."""
-    return f"{PREFIX}/{run}/alive/{robot}"
-
-
-def topic_key(run: str, topic: str) -> str:
-    """Environment to watchers: ``swarm/<run>/{world,fault,status}``."""
-    return f"{PREFIX}/{run}/{topic}"
-
-
-RUN_ID_FORM = "letters, digits, '.', '_' or '-', starting with a letter or digit, up to 64"
-_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
-
-
-def check_run_id(run_id: object) -> str:
-    """``run_id`` if it can name a run (a key expression chunk and a file name), else
-    ValueError saying what is allowed."""
-    if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
-        raise ValueError(f"a run id uses {RUN_ID_FORM}: {run_id!r:.80}")
-    return run_id
+# --- key expressions (environment.keys) -----------------------------------------------------
 
 
 def version_key(run: str) -> str:
@@ -320,13 +307,6 @@ def parse_version_key(key: str) -> tuple[str, int, str] | None:
 
 def _key_safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._+-]", "_", text) or "unknown"
-
-
-def run_of_env_key(key: str) -> str | None:
-    """The run id of an environment's token key ``swarm/<run>/alive/env``, or None."""
-    parts = key.split("/")
-    ok = len(parts) == 4 and parts[0] == PREFIX and parts[2:] == ["alive", "env"]
-    return parts[1] if ok and _RUN_ID.match(parts[1]) else None
 
 
 def software_version() -> str:
@@ -357,20 +337,6 @@ def peek_hello(payload: bytes) -> dict | None:
     if not (0 <= body["robot"] < MAX_ROBOTS and 0 <= body["nonce"] < 2**63):
         return None
     return {k: body[k] if t is int else body[k][:64] for k, t in want.items()}
-
-
-def parse_robot_key(key: str) -> tuple[int, str]:
-    """``swarm/<run>/robot/<id>/<kind>`` (or ``.../alive/<id>``) to ``(id, kind)``."""
-    parts = key.split("/")
-    if len(parts) == 4 and parts[2] == "alive" and _is_id(parts[3]):
-        return int(parts[3]), "alive"
-    if len(parts) == 5 and parts[2] == "robot" and _is_id(parts[3]):
-        return int(parts[3]), parts[4]
-    raise ProtocolError(f"not a robot key: {key!r:.120}", "bad_key")
-
-
-def _is_id(text: str) -> bool:
-    return text.isascii() and text.isdigit() and len(text) <= 7 and int(text) < MAX_ROBOTS
 
 
 _FAST_DECODE = {Obs: partial(fastwire.obs, Obs, VERSION, MAX_ROBOTS, MAX_TICK)}  # inline checks

@@ -297,3 +297,32 @@ def test_encode_writes_the_fields_in_order_then_the_version(msg):
     assert msg.encode() == reference
     fast, generic = _both_paths(type(msg), reference, LIMITS)
     assert fast.encode() == generic.encode() == reference
+
+
+@given(
+    tick=st.integers(0, wire.MAX_TICK),
+    robot=st.integers(0, wire.MAX_ROBOTS - 1),
+    loads=st.lists(st.floats(0.0, 1e300), min_size=1, max_size=8),
+    feedback=st.tuples(
+        st.integers(-1, 10**9), st.integers(-1, 7), st.integers(0, 1), st.integers(-1, 7)
+    ),
+)
+def test_the_hubs_observation_packing_is_the_messages_encoding(tick, robot, loads, feedback):
+    assert (
+        wire.Obs.pack(tick, robot, loads, feedback)
+        == wire.Obs(tick, robot, loads, *feedback).encode()
+    )
+
+
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(["/a", "/b/c", "/é"]), st.integers(0, 2**64 - 1), st.binary()),
+        max_size=20,
+    )
+)
+def test_a_batch_of_messages_digests_as_one_by_one(records):
+    one, batch = LogDigest(), LogDigest()
+    for r in records:
+        one.message(*r)
+    batch.messages(records)
+    assert batch.hexdigest() == one.hexdigest() and batch.count == one.count == len(records)
