@@ -442,6 +442,31 @@ def measure_standing(robots: int, ticks: int, *, warmup: int = WARMUP_TICKS) -> 
 MEASURES["standing"] = measure_standing
 
 
+def measure_grid(runs: int) -> dict:
+    """The paper grid emulated (`--grid-runs`): its wall time and ticks (bench_standing)."""
+    import tempfile
+    from pathlib import Path
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_standing import paper_grid
+
+    with tempfile.TemporaryDirectory(prefix="bench-grid-") as tmp:
+        g = paper_grid(runs, Path(tmp), baseline=False)
+    nan = float("nan")
+    return {
+        "measure": "grid",
+        "robots": 0,
+        "ticks_per_s": g["ticks"] / g["standing_wall_s"],
+        "tick_p50_ms": nan,
+        "tick_p99_ms": nan,
+        "startup_s": nan,
+        "grid_runs": runs,
+        "grid_n_runs": g["runs"],
+        "grid_ticks": g["ticks"],
+        "grid_wall_s": g["standing_wall_s"],
+    }
+
+
 def _floor_tick(observations: list, choices: bus.FifoSubscriber, tick: int, alarm=None) -> None:
     """One tick; the hub waits with a timed drain, or (``alarm``) blocks in its channel and is
     woken by the alarm at the deadline, as the environment does."""
@@ -602,6 +627,8 @@ def _print_table(results: list[dict]) -> None:
     header += f"{'startup s':>11}{'hub ms/tick':>13}{'robot ms/tick':>15}"
     print(header + f"{'robot RSS MB':>14}{'robot PSS MB':>14}")
     for row in results:
+        if row["measure"] == "grid":
+            continue  # its own line below
         print(
             f"{row['measure']:<16}{row['robots']:>7}{row['ticks_per_s']:>10.1f}"
             f"{row['tick_p50_ms']:>9.2f}{row['tick_p99_ms']:>9.2f}"
@@ -630,6 +657,13 @@ def _print_table(results: list[dict]) -> None:
                 f"standing swarm at {row['robots']} robots, 10 runs: last tick to next first tick "
                 f"{row['gap_median_ms']:.0f} ms median, {row['gap_max_ms']:.0f} ms max; "
                 f"a fresh swarm's start-up {row['fresh_start_s']:.2f} s"
+            )
+    for row in results:
+        if row["measure"] == "grid":
+            print(
+                f"paper grid --runs {row['grid_runs']} --emulate: {row['grid_n_runs']} runs, "
+                f"{row['grid_ticks']} ticks in {row['grid_wall_s']:.1f} s "
+                f"({row['ticks_per_s']:.0f} ticks/s, a standing swarm per robot count)"
             )
     print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
@@ -661,6 +695,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="also run the emulator of the source tree DIR (another commit, unpacked) after "
         "each emulator row: the row emulator-base",
+    )
+    parser.add_argument(
+        "--grid-runs",
+        type=int,
+        default=0,
+        help="also time the paper grid emulated with this --runs (a standing swarm per robot "
+        "count, as `swarm experiment paper --emulate`); 0: not",
     )
     parser.add_argument("--floor-robot", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--connect", help=argparse.SUPPRESS)
@@ -705,6 +746,8 @@ def main(argv: list[str] | None = None) -> int:
                     kw = dict(warmup=args.warmup, source=args.baseline)
                     results.append(measure_emulator(robots, ticks, **kw))
             print(f"# {robots} robots done", file=sys.stderr, flush=True)
+        if args.grid_runs > 0:
+            results.append(measure_grid(args.grid_runs))
     except KeyboardInterrupt:
         print("interrupted; robots stopped", file=sys.stderr)
         return 130

@@ -425,3 +425,28 @@ def test_a_hub_for_many_robots_raises_zenohs_session_limits_never_lowers_them():
     assert limits(bus.make_config("router", listen=listen, clients=1000)) == [1016, 2064]
     with pytest.raises(ValueError, match="clients"):
         bus.hub_limits(-1)
+
+
+def test_a_hub_takes_more_than_351_sessions():
+    """Zenoh's shared-memory negotiation gave a router 351 sessions at most (the 352nd
+    handshake: "No available SHM counters"); the project's configs turn it off, so a hub
+    takes a fleet of 400 here (1000 robots in `swarm up`), every one heard."""
+    port = bus.free_tcp_port()
+    endpoint = bus.endpoint("127.0.0.1", port)
+    hub = bus.open_session(bus.make_config("router", listen=[endpoint], clients=400))
+    inbox = bus.declare_fifo_subscriber(hub, "many/*")
+    sessions = []
+    try:
+        for _ in range(400):
+            sessions.append(bus.open_session(bus.make_config("client", connect=[endpoint])))
+        for i, session in enumerate(sessions):
+            session.put(f"many/{i}", b"here")
+        seen, deadline = set(), time.monotonic() + 10
+        while len(seen) < 400 and time.monotonic() < deadline:
+            seen |= {str(sample.key_expr) for sample in bus.drain(inbox, 0.5)}
+        assert seen == {f"many/{i}" for i in range(400)}
+    finally:
+        for session in sessions:
+            session.close()
+        inbox.undeclare()
+        hub.close()
