@@ -621,6 +621,33 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def _print_pairs(results: list[dict]) -> None:
+    """For repeated emulator/baseline pairs: medians, and the median of the paired ratios."""
+    import statistics
+
+    for robots in sorted({row["robots"] for row in results}):
+        new = [r for r in results if r["robots"] == robots and r["measure"] == "emulator"]
+        base = [r for r in results if r["robots"] == robots and r["measure"] == "emulator-base"]
+        if len(new) < 2 or len(new) != len(base):
+            continue
+        ratios = [a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(new, base, strict=True)]
+        med = {
+            name: statistics.median(r[key] for r in rows)
+            for name, rows in (("new", new), ("base", base))
+            for key in ("ticks_per_s",)
+        }
+        cpu = {
+            name: statistics.median(r["hub_ms_tick"] + robots * r["robot_ms_tick"] for r in rows)
+            for name, rows in (("new", new), ("base", base))
+        }
+        print(
+            f"{len(new)} pairs at {robots} robots: emulator {med['new']:.1f} ticks/s median, "
+            f"baseline {med['base']:.1f}; paired ratio median {statistics.median(ratios):.2f} "
+            f"(range {min(ratios):.2f}-{max(ratios):.2f}); CPU a tick (hub + robots) "
+            f"{cpu['new']:.2f} ms against {cpu['base']:.2f} ms"
+        )
+
+
 def _print_table(results: list[dict]) -> None:
     nan = float("nan")
     header = f"{'measure':<16}{'robots':>7}{'ticks/s':>10}{'p50 ms':>9}{'p99 ms':>9}"
@@ -643,9 +670,7 @@ def _print_table(results: list[dict]) -> None:
             if base["robots"] != row["robots"]:
                 continue
             if base["measure"] in ("floor/timed", "floor/blocking", "bare") or (
-                row["measure"] in ("emulator-pki", "emulator")
-                and base["measure"] == "emulator"
-                and row is not base
+                row["measure"] == "emulator-pki" and base["measure"] == "emulator"
             ):
                 ratio = row["ticks_per_s"] / base["ticks_per_s"]
                 print(
@@ -665,6 +690,7 @@ def _print_table(results: list[dict]) -> None:
                 f"{row['grid_ticks']} ticks in {row['grid_wall_s']:.1f} s "
                 f"({row['ticks_per_s']:.0f} ticks/s, a standing swarm per robot count)"
             )
+    _print_pairs(results)
     print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 
@@ -695,6 +721,14 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="also run the emulator of the source tree DIR (another commit, unpacked) after "
         "each emulator row: the row emulator-base",
+    )
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="with --baseline: K alternating pairs of emulator and baseline runs at each "
+        "count, summed up as medians and the median of the paired ratios (this machine's "
+        "speed drifts by tens of percent from one run to the next)",
     )
     parser.add_argument(
         "--grid-runs",
@@ -745,6 +779,9 @@ def main(argv: list[str] | None = None) -> int:
                 if measure == "emulator" and args.baseline:
                     kw = dict(warmup=args.warmup, source=args.baseline)
                     results.append(measure_emulator(robots, ticks, **kw))
+                    for _ in range(args.repeat - 1):  # alternating, as the first pair
+                        results.append(measure_emulator(robots, ticks, warmup=args.warmup))
+                        results.append(measure_emulator(robots, ticks, **kw))
             print(f"# {robots} robots done", file=sys.stderr, flush=True)
         if args.grid_runs > 0:
             results.append(measure_grid(args.grid_runs))
