@@ -126,9 +126,8 @@ def make_config(
     _insert(config, "scouting/multicast/enabled", False)
     _insert(config, "listen/endpoints", listen)
     _insert(config, "connect/endpoints", connect)
-    # Nothing here is sent through shared memory, and its negotiation caps a router at 351
-    # sessions: each session takes one of the router's SHM auth counters, and with none left
-    # Zenoh refuses the next handshake ("No available SHM counters"; docs/lan.md, measured).
+    # Nothing here uses shared memory, and its negotiation capped a router at 351 sessions
+    # ("No available SHM counters": the 352nd handshake is refused; docs/lan.md)
     _insert(config, "transport/shared_memory/enabled", False)
     if mode == "client":
         # After a lost link a client retries its router 1, 2, 4, 4, ... s apart by default:
