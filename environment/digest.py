@@ -27,12 +27,7 @@ class LogDigest:
         self._metadata[name] = dict(values)
 
     def message(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        head = self._topic_frames.get(topic)
-        if head is None:
-            t = topic.encode()
-            head = self._topic_frames[topic] = struct.pack(">I", len(t)) + t
-        self._messages.update(head + _TIME_LENGTH.pack(log_time_ns, len(data)) + data)
-        self.count += 1
+        self.messages(((topic, log_time_ns, data),))
 
     def messages(self, records) -> None:
         """``message(topic, t, data)`` for each ``(topic, t, data)``: one hash update for the

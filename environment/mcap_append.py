@@ -58,39 +58,16 @@ class MessageAppender:
         )
 
     def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
-        stats, chunk = self.stats, self.chunk
-        if stats.message_count == 0 or log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
-        stats.channel_message_counts[channel_id] += 1
-        stats.message_count += 1
-        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
-            chunk.message_start_time = log_time
-        if log_time > chunk.message_end_time:
-            chunk.message_end_time = log_time
-        buffer = chunk.record_writer._buffer  # replaced by a new one when a chunk is finished
-        offset = buffer.tell()
-        index = chunk.message_indices.get(channel_id)
-        if not index:  # (as ChunkBuilder: an index with no records yet is replaced)
-            index = chunk.message_indices[channel_id] = MessageIndex(channel_id, [])
-        index.records.append((log_time, offset))
-        chunk.num_messages += 1
-        head = _MESSAGE_HEAD.pack(
-            _MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel_id, 0, log_time, publish_time
-        )
-        buffer.write(head)
-        buffer.write(data)
-        if offset + len(head) + len(data) > self.chunk_size:
-            self.finalize()
+        self.add_many(((channel_id, log_time, data, publish_time),))
 
     def add_many(self, records) -> None:
-        """``add(channel, t, data, t)`` for each ``(channel, t, data)``, in order: the same
-        bytes, statistics and indexes, the writer's state looked up once for the batch."""
+        """``add(channel, t, data, publish_t)`` for each ``(channel, t, data, publish_t)``, in
+        order: the same bytes, statistics and indexes as the mcap writer's add_message, the
+        writer's state looked up once for the batch."""
         stats, chunk, pack, limit = self.stats, self.chunk, _MESSAGE_HEAD.pack, self.chunk_size
         counts, indices = stats.channel_message_counts, chunk.message_indices
-        buffer = chunk.record_writer._buffer
-        for channel_id, log_time, data in records:
+        buffer = chunk.record_writer._buffer  # replaced by a new one when a chunk is finished
+        for channel_id, log_time, data, publish_time in records:
             if stats.message_count == 0 or log_time < stats.message_start_time:
                 stats.message_start_time = log_time
             if log_time > stats.message_end_time:
@@ -103,13 +80,13 @@ class MessageAppender:
                 chunk.message_end_time = log_time
             offset = buffer.tell()
             index = indices.get(channel_id)
-            if not index:
+            if not index:  # (as ChunkBuilder: an index with no records yet is replaced)
                 index = indices[channel_id] = MessageIndex(channel_id, [])
             index.records.append((log_time, offset))
             chunk.num_messages += 1
             size = len(data)
             buffer.write(
-                pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + size, channel_id, 0, log_time, log_time)
+                pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + size, channel_id, 0, log_time, publish_time)
             )
             buffer.write(data)
             if offset + _MESSAGE_HEAD.size + size > limit:

@@ -168,13 +168,10 @@ class EnvironmentNode(Admission, FaultDuties):
             row = sent[0] if sent is not None else [0.0] * self.n_tasks
             effect = self.commits.offer(robot, msg.tick, msg.task, row, self.tick)
             self.events.append((robot, msg, "counted", effect))
-        if msg.obs_delay_ms > 0 or msg.choice_delay_ms > 0:
-            for direction, ms in (("obs", msg.obs_delay_ms), ("choice", msg.choice_delay_ms)):
-                if ms > 0:
-                    self.counters.count("delayed", robot)
-                    self._fault(
-                        "delay", robot, message=direction, decided_tick=msg.tick, delay_ms=ms
-                    )
+        for direction, ms in (("obs", msg.obs_delay_ms), ("choice", msg.choice_delay_ms)):
+            if ms > 0:
+                self.counters.count("delayed", robot)
+                self._fault("delay", robot, message=direction, decided_tick=msg.tick, delay_ms=ms)
 
     def _report(self, robot: int, msg: wire.Report) -> None:
         if msg.fault == "policy":  # the robot cannot run the run's policy, and leaves

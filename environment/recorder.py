@@ -201,7 +201,7 @@ class Recorder:
         self._writer.flush()  # header and metadata reach the file before any message
         appender = MessageAppender(self._writer)
         self._add_message = appender.add if appender.usable else self._writer.add_message
-        self._add_many = appender.add_many if appender.usable else None
+        self._add_many = appender.add_many if appender.usable else self._add_each
         stop = threading.Event()
         args = (flush_s, self._writer, self._lock, stop)
         flusher = threading.Thread(target=_flush_every, args=args, daemon=True)
@@ -265,13 +265,13 @@ class Recorder:
 
     def _add_encoded(self, encoded: list[tuple[str, int, int, bytes]]) -> None:
         with self._lock:
-            if self._add_many is not None:
-                self._add_many([(channel, t, data) for _, channel, t, data in encoded])
-            else:
-                for _, channel_id, log_time_ns, data in encoded:
-                    self._add_message(channel_id, log_time_ns, data, log_time_ns)
+            self._add_many([(channel, t, data, t) for _, channel, t, data in encoded])
             self._count += len(encoded)
             self._digest.messages([(topic, t, d) for topic, _, t, d in encoded if topic != SUMMARY])
+
+    def _add_each(self, records) -> None:
+        for channel_id, log_time_ns, data, publish_time_ns in records:
+            self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns)
 
     def _channel(self, topic: str, schema: str | None) -> int:
         name = schema or schema_name_for(topic)

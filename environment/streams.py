@@ -62,10 +62,18 @@ def _mix_int(x: int) -> int:
     return x ^ (x >> 31)
 
 
-def _tiny_bits(key: np.ndarray, step: int) -> list[int]:
-    """The bits of :func:`bits` for a small uint64 ``key``, flat, as Python ints: eight numpy
-    calls on a handful of elements cost more than the integer arithmetic (about 10 us
-    against 1 us for one robot's draw)."""
+def _tiny_bits(key, tick) -> list[int] | None:
+    """The bits of :func:`bits`, flat, as Python ints, for a small uint64 ``key`` and an
+    integer ``tick`` (else None): eight numpy calls on a handful of elements cost more than
+    the integer arithmetic (about 10 us against 1 us for one robot's draw)."""
+    if not (
+        type(key) is np.ndarray
+        and key.size <= TINY
+        and key.dtype == np.uint64
+        and isinstance(tick, int | np.integer)
+    ):
+        return None
+    step = (int(tick) + 1) * _GOLDEN_INT & _MASK64
     return [_mix_int((k + step) & _MASK64) for k in key.ravel().tolist()]
 
 
@@ -146,11 +154,10 @@ class DeferredKey:
 
 def bits(key: np.ndarray, tick) -> np.ndarray:
     """64 random bits per element of ``key`` at ``tick``."""
+    if (tiny := _tiny_bits(key, tick)) is not None:
+        return np.array(tiny, dtype=np.uint64).reshape(key.shape)
     if isinstance(tick, int | np.integer):  # the usual case: the offset in Python ints
-        step_int = (int(tick) + 1) * _GOLDEN_INT & _MASK64
-        if type(key) is np.ndarray and key.size <= TINY and key.dtype == np.uint64:
-            return np.array(_tiny_bits(key, step_int), dtype=np.uint64).reshape(key.shape)
-        step = np.uint64(step_int)
+        step = np.uint64((int(tick) + 1) * _GOLDEN_INT & _MASK64)
     else:
         with np.errstate(over="ignore"):
             step = (_u64(tick) + np.uint64(1)) * _GOLDEN
@@ -159,15 +166,9 @@ def bits(key: np.ndarray, tick) -> np.ndarray:
 
 def uniform(key: np.ndarray, tick) -> np.ndarray:
     """U[0, 1) float64 per element of ``key`` at ``tick`` (53 random bits)."""
-    if (
-        type(key) is np.ndarray
-        and key.size <= TINY
-        and key.dtype == np.uint64
-        and isinstance(tick, int | np.integer)
-    ):  # (bits >> 11) < 2**53 converts exactly, and the scaling is by a power of two
-        step = (int(tick) + 1) * _GOLDEN_INT & _MASK64
-        u = [(b >> 11) * _INV_2_53 for b in _tiny_bits(key, step)]
-        return np.array(u, dtype=np.float64).reshape(key.shape)
+    if (tiny := _tiny_bits(key, tick)) is not None:
+        # (bits >> 11) < 2**53 converts exactly, and the scaling is by a power of two
+        return np.array([(b >> 11) * _INV_2_53 for b in tiny], dtype=np.float64).reshape(key.shape)
     b = bits(key, tick)
     np.right_shift(b, _S11, out=b)
     u = b.view(np.int64).astype(np.float64)  # < 2**53: exact, and int64 converts faster

@@ -15,10 +15,9 @@ import numpy as np
 
 from robot.errors import PolicyConfigError
 from robot.policy import Feedback, Policy, RobotKeys, check_selection
-from robot.selection import select
+from robot.selection import TINY_CELLS, select
 
 SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
-TINY_CELLS = 16  # and below this, one robot's, in Python floats
 SOURCE_LRI = "de Lope, Maravall, Quinonez, Robotics and Autonomous Systems, 2013, eqs. 5-10"
 SOURCE_LRP = (
     "K. S. Narendra, M. A. L. Thathachar, Learning Automata: An Introduction, Prentice Hall, "

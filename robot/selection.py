@@ -99,11 +99,7 @@ SMALL_CELLS = 64
 
 
 def _select_max_compact(scores, tie_key, tick, may_idle):
-    if scores.size <= TINY_CELLS and scores.ndim:
-        choice = _select_max_tiny(scores, tie_key, tick, may_idle)
-        if choice is not None:
-            return choice
-    return _select_max_small(scores, tie_key, tick, may_idle)
+    return _tiny_or_small(_select_max_tiny, _select_max_small, scores, tie_key, tick, may_idle)
 
 
 def _select_max_small(scores, tie_key, tick, may_idle):
@@ -123,11 +119,7 @@ def _select_max_small(scores, tie_key, tick, may_idle):
 
 
 def _select_random_compact(scores, key, tick, may_idle):
-    if scores.size <= TINY_CELLS and scores.ndim:
-        choice = _select_random_tiny(scores, key, tick, may_idle)
-        if choice is not None:
-            return choice
-    return _select_random_small(scores, key, tick, may_idle)
+    return _tiny_or_small(_select_random_tiny, _select_random_small, scores, key, tick, may_idle)
 
 
 def _select_random_small(scores, key, tick, may_idle):
@@ -148,7 +140,16 @@ def _select_random_small(scores, key, tick, may_idle):
 # on Python floats (IEEE doubles, as numpy's): the same choices. A NaN score (whose order
 # Python's max() and numpy's maximum treat differently) goes to the numpy path above.
 
-TINY_CELLS = 16
+TINY_CELLS = 16  # at most this many cells: Python floats (robot.threshold, robot.automata too)
+
+
+def _tiny_or_small(tiny, small, scores, key, tick, may_idle):
+    """The Python-float path for a few cells, unless it hands the case (a NaN) to numpy's."""
+    if scores.size <= TINY_CELLS and scores.ndim:
+        choice = tiny(scores, key, tick, may_idle)
+        if choice is not None:
+            return choice
+    return small(scores, key, tick, may_idle)
 
 
 def _select_max_tiny(scores, tie_key, tick, may_idle):

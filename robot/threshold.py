@@ -14,10 +14,9 @@ import numpy as np
 
 from robot.errors import PolicyConfigError
 from robot.policy import Feedback, Policy, RobotKeys, check_selection
-from robot.selection import select
+from robot.selection import TINY_CELLS, select
 
 SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
-TINY_CELLS = 16  # and below this, one robot's, in Python floats
 SOURCE_FIXED = (
     "E. Bonabeau, G. Theraulaz, J.-L. Deneubourg, 'Quantitative study of the fixed threshold "
     "model for the regulation of division of labour in insect societies', Proc. R. Soc. Lond. B "
