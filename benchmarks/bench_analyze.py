@@ -6,7 +6,7 @@ then, alternating a few times so that a busy machine slows both alike:
 
 - the bare reader: ``mcap.reader.make_reader(f).iter_messages(log_time_order=False)``
   over every message, no payload decoded;
-- the analysis: ``orchestrator.analysis.read_run`` + ``run_measures`` (what
+- the analysis: ``swarm.orchestrator.analysis.read_run`` + ``run_measures`` (what
   ``swarm analyze`` does for one file, the oracle's makespan included).
 
 Prints both rates (messages in the file / wall time; best of the repetitions) and
@@ -18,19 +18,16 @@ their ratio. Target: the analysis at >= 0.5 of the bare reader's rate.
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from mcap.reader import make_reader  # noqa: E402
 
-from environment.world import WorldParams  # noqa: E402
-from orchestrator import analysis  # noqa: E402
-from orchestrator.config import RunConfig  # noqa: E402
-from orchestrator.sim.log import write_sim_log  # noqa: E402
+from swarm.environment.model.world import WorldParams  # noqa: E402
+from swarm.orchestrator import analysis  # noqa: E402
+from swarm.orchestrator.config import RunConfig  # noqa: E402
+from swarm.orchestrator.sim.log import write_sim_log  # noqa: E402
 
 
 def make_log(path: Path, robots: int, min_messages: int) -> int:

@@ -6,7 +6,7 @@ Measured side by side in one run, at each robot count (default 10, 30, 100, 300)
   benchmarks/zenoh_floor_bare.py, a copy of the one issue 11 measures against), run as
   a subprocess: default Zenoh settings, no project code;
 - ``floor/<wait>``: the same lockstep through this project's bus layer
-  (``environment.bus``): a router-mode hub on tcp/127.0.0.1:<free port> and N do-nothing
+  (``swarm.environment.bus.session``): a router-mode hub on tcp/127.0.0.1:<free port> and N do-nothing
   robot processes; each tick the hub publishes one small msgpack observation to every
   robot (``bench/<run>/robot/<id>/obs``) and waits for all N replies. ``timed``: robots
   wait with a timed ``bus.drain`` (a pump thread hands each sample over); ``blocking``:
@@ -24,7 +24,7 @@ machine, as ticks/s is not). Then the fractions: emulator / each floor.
     python benchmarks/bench_emulator.py --robots 30 --measure emulator,emulator-pki  # --pki cost
 
 The same file is the floor robot (``--floor-robot``), so a robot imports only the
-standard library, zenoh, msgpack and environment.bus. Issue 11's standing swarm (item 1:
+standard library, zenoh, msgpack and swarm.environment.bus.session. Issue 11's standing swarm (item 1:
 run-to-run overhead, the emulated paper grid's wall time) adds its measures to MEASURES
 (see "Standing swarm" below).
 """
@@ -45,8 +45,7 @@ import uuid
 import msgpack
 import zenoh
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from environment import bus  # noqa: E402  (needs the repository root on sys.path)
+from swarm.environment.bus import session as bus  # noqa: E402
 
 WARMUP_TICKS = 50
 REPLY_TIMEOUT_S = 10.0
@@ -58,7 +57,7 @@ BENCH_DIR = os.path.dirname(os.path.abspath(__file__))
 BARE_FLOOR = os.path.join(BENCH_DIR, "zenoh_floor_bare.py")  # a copy; --bare-floor for another
 BARE_TIMEOUT_S = 300.0
 ENTRY_POINT = """import sys
-from orchestrator.cli import main
+from {module} import main
 if __name__ == "__main__":
     sys.exit(main())
 """  # the `swarm` console script, as pip writes it
@@ -82,7 +81,7 @@ def measure_floor(
         raise ValueError(f"need robots >= 1, ticks >= 1, warmup >= 0: {robots}, {ticks}, {warmup}")
     if robot_wait not in ROBOT_WAITS:
         raise ValueError(f"'robot_wait' must be one of {'|'.join(ROBOT_WAITS)}: {robot_wait!r}")
-    from environment.alarm import Alarm
+    from swarm.environment.bus.alarm import Alarm
 
     run = uuid.uuid4().hex[:8]
     hub_endpoint = bus.endpoint("127.0.0.1", bus.free_tcp_port())
@@ -234,7 +233,7 @@ def measure_emulator(
     import shutil
     import tempfile
 
-    from orchestrator.analysis.logread import iter_messages
+    from swarm.orchestrator.analysis.logread import iter_messages
 
     total = warmup + ticks
     load = robots * total
@@ -242,10 +241,12 @@ def measure_emulator(
     env = None
     command = _swarm_command()
     if source is not None:
-        env = {**os.environ, "PYTHONPATH": os.path.abspath(source)}
+        from source_tree import cli_module, pythonpath
+
+        env = {**os.environ, "PYTHONPATH": pythonpath(source)}
         command = [sys.executable, os.path.join(tmp, "swarm")]  # as pip writes the entry point
         with open(command[1], "w") as f:
-            f.write(ENTRY_POINT)
+            f.write(ENTRY_POINT.format(module=cli_module(source)))
     cmd = [
         *command,
         "up",
@@ -267,7 +268,7 @@ def measure_emulator(
     ]
     if secure:
         pki_dir = os.path.join(tmp, "pki")
-        init = [sys.executable, "-m", "orchestrator.cli", "pki", "init", pki_dir]
+        init = [sys.executable, "-m", "swarm.orchestrator.cli", "pki", "init", pki_dir]
         subprocess.run([*init, "--robots", str(robots)], check=True, capture_output=True, env=env)
         cmd += ["--pki", pki_dir]
     launched_ns = time.time_ns()
@@ -323,9 +324,9 @@ def measure_emulator(
 
 def _swarm_command() -> list[str]:
     """The ``swarm`` command installed beside this Python (what a user runs), else
-    ``python -m orchestrator.cli``."""
+    ``python -m swarm.orchestrator.cli``."""
     found = shutil.which("swarm", path=os.path.dirname(sys.executable))
-    return [found] if found else [sys.executable, "-m", "orchestrator.cli"]
+    return [found] if found else [sys.executable, "-m", "swarm.orchestrator.cli"]
 
 
 def _cpu_per_tick(samples: list[tuple[int, float, float]], times: list[int]) -> dict:
@@ -371,7 +372,7 @@ def _emulator_processes(root: int) -> tuple[int | None, list[int]]:
     env_pid, robots = None, []
     for child in children.get(root, []):
         line = _cmdline(child)
-        if "-m environment" in line:
+        if "-m swarm.environment" in line:
             env_pid = child
         elif "forkserver" in line:
             robots.extend(children.get(child, []))

@@ -35,10 +35,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from orchestrator.analysis.logread import TornLogWarning, iter_messages  # noqa: E402
+from swarm.orchestrator.analysis.logread import TornLogWarning, iter_messages  # noqa: E402
 from tests.lanhosts import LabHosts, unavailable  # noqa: E402
 
-SWARM = [sys.executable, "-m", "orchestrator.cli"]
+SWARM = [sys.executable, "-m", "swarm.orchestrator.cli"]
 
 
 def _worlds(path: Path) -> list:
@@ -156,8 +156,8 @@ def _lockstep_run(robots: int, hosts: LabHosts | None, logs: Path, ticks: int) -
                 b.wait(60)
         out.seek(0)
         summary = json.loads(out.read().strip().splitlines()[-1])
-    from orchestrator.analysis.conformance import trace_differences
-    from orchestrator.analysis.runlog import run_metadata
+    from swarm.orchestrator.analysis.runlog import run_metadata
+    from swarm.orchestrator.analysis.traces import trace_differences
 
     _, cfg = run_metadata(logs / f"{run}.mcap")
     diffs = trace_differences(logs / f"{run}.mcap", cfg)

@@ -40,11 +40,15 @@ NOISE = (0.0, 0.005, 0.05, 0.2)
 LOADS = (100, 200, 300, 400)
 
 
-def measure(robots: int, runs: int, ticks: int) -> dict:
-    """One pass over every figure with whatever ``orchestrator.sim`` is importable."""
-    from environment.world import WorldParams
-    from orchestrator import sim
-    from orchestrator.config import RunConfig
+def measure(root: str, robots: int, runs: int, ticks: int) -> dict:
+    """One pass over every figure with the simulator of the checkout at ``root``."""
+    from source_tree import import_from
+
+    WorldParams = import_from(
+        root, "swarm.environment.model.world", "environment.world"
+    ).WorldParams
+    sim = import_from(root, "swarm.orchestrator.sim", "orchestrator.sim")
+    RunConfig = import_from(root, "swarm.orchestrator.config", "orchestrator.config").RunConfig
 
     contract = hasattr(RunConfig, "of")  # a tree with the policy contract
 
@@ -54,7 +58,9 @@ def measure(robots: int, runs: int, ticks: int) -> dict:
         if contract:
             rule = {"selection": rule} if rule else None
             return RunConfig.of(algorithm, rule, world=world, robots=n_robots, runs=n_runs)
-        from robot.policy import PolicyParams  # a tree from before it
+        PolicyParams = import_from(
+            root, "swarm.robot.policy", "robot.policy"
+        ).PolicyParams  # a tree from before it
 
         return RunConfig(
             world=world,
@@ -95,7 +101,9 @@ def measure(robots: int, runs: int, ticks: int) -> dict:
 
 def run_side(root: str, args) -> dict:
     """``measure`` in a fresh interpreter that imports the simulator from ``root``."""
-    env = dict(os.environ, PYTHONPATH=root)
+    from source_tree import pythonpath
+
+    env = dict(os.environ, PYTHONPATH=pythonpath(root))
     command = [sys.executable, os.path.abspath(__file__), "--measure", "--root", root]
     command += ["--robots", str(args.robots), "--runs", str(args.runs), "--ticks", str(args.ticks)]
     done = subprocess.run(command, env=env, cwd=root, capture_output=True, text=True, check=False)
@@ -147,8 +155,7 @@ def main() -> None:
     parser.add_argument("--root", default=REPO, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.measure:  # the child: import the simulator under --root and print one JSON line
-        sys.path.insert(0, args.root)
-        print(json.dumps(measure(args.robots, args.runs, args.ticks)))
+        print(json.dumps(measure(args.root, args.robots, args.runs, args.ticks)))
         return
     sides = {"after": REPO}
     worktree = None

@@ -19,17 +19,14 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from environment.emulation import Emulation  # noqa: E402
-from environment.world import WorldParams  # noqa: E402
-from orchestrator.config import RunConfig  # noqa: E402
-from orchestrator.emulate.run import run_emulation, run_standing  # noqa: E402
+from swarm.environment.hub.emulation import Emulation  # noqa: E402
+from swarm.environment.model.world import WorldParams  # noqa: E402
+from swarm.orchestrator.config import RunConfig  # noqa: E402
+from swarm.orchestrator.emulate.run import run_emulation, run_standing  # noqa: E402
 
 
 def _cfg(robots: int, seed: int) -> RunConfig:
@@ -75,7 +72,7 @@ def run_to_run(robots: int, runs: int, fresh: int, tmp: Path) -> dict:
 def paper_grid(runs: int, tmp: Path, baseline: bool) -> dict:
     """The paper grid in the emulator: a standing swarm per robot count (as `swarm experiment
     paper --emulate` makes it) and, if ``baseline``, a fresh swarm per run."""
-    from orchestrator.experiments import paper as ex
+    from swarm.orchestrator.experiments import paper as ex
 
     plan = ex.Plan(runs=runs)
     n_runs = len(plan.settings()) * runs

@@ -4,32 +4,32 @@ Standard library only: robot processes import it (through the bus).
 """
 
 
-class EnvironmentError_(Exception):
+class SwarmEnvironmentError(Exception):
     """Base class; raised for a world configuration or state that cannot be used."""
 
 
-class ConfigError(EnvironmentError_, ValueError):
+class ConfigError(SwarmEnvironmentError, ValueError):
     """A parameter outside its accepted range. The message names it, its range and the value."""
 
 
-class BusError(EnvironmentError_):
+class BusError(SwarmEnvironmentError):
     """A Zenoh session or entity could not be set up or used; the message says what to do."""
 
 
-class PkiError(EnvironmentError_):
+class PkiError(SwarmEnvironmentError):
     """Certificates or keys of a secure run are missing, unreadable or do not match; the
     message names the file and how to make it."""
 
 
-class RobotRefused(EnvironmentError_):
+class RobotRefused(SwarmEnvironmentError):
     """A robot cannot run the run's policy (it said so, and left); the message says which."""
 
 
-class JoinTimeout(EnvironmentError_):
+class JoinTimeout(SwarmEnvironmentError):
     """Not every robot joined within the join timeout; the message lists the missing ids.
     (Not TimeoutError: that is an OSError, which means a bad run description here.)"""
 
 
-class StandingSwarmError(EnvironmentError_):
+class StandingSwarmError(SwarmEnvironmentError):
     """A standing swarm (several runs through the same robot processes) cannot go on: a
     robot died or left between two runs. The runs already made are complete in their logs."""

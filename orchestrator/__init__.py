@@ -2,7 +2,7 @@
 
     cli            the `swarm` command line (Typer): parses, builds configs, prints
     experiments    published experiments: grids, claims, REPORT.md, figures
-    analysis       run logs read back: measures, delivery, conformance, plots
+    analysis       run logs read back: measures, delivery, traces (sim == emulator), plots
     emulate        the process emulator's launcher: environment, robot fleet, live view
     sim            the vectorised batch simulator
     config, stats, provenance    the run configuration, statistics, versions

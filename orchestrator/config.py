@@ -7,11 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from environment.errors import ConfigError
-from environment.faults import FaultModel
-from environment.timing import Timing
-from environment.world import WorldParams
-from robot.registry import PolicySpec, legacy_policy
+from swarm.environment.errors import ConfigError
+from swarm.environment.model.faults import FaultModel
+from swarm.environment.model.timing import Timing
+from swarm.environment.model.world import WorldParams
+from swarm.robot.registry import PolicySpec, legacy_policy
 
 ORACLE = "oracle"  # the central allocator: an algorithm of the simulator, not a robot policy
 MAX_ROBOTS = 1_000_000

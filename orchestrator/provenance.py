@@ -5,15 +5,18 @@ from __future__ import annotations
 import platform
 from importlib.metadata import PackageNotFoundError, version
 
-PACKAGES = ("swarm", "eclipse-zenoh", "numpy", "msgpack", "mcap")
+from swarm.environment.wire.protocol import DISTRIBUTION
+
+# the name each is logged under, and its distribution's
+PACKAGES = {"swarm": DISTRIBUTION, **{n: n for n in ("eclipse-zenoh", "numpy", "msgpack", "mcap")}}
 
 
 def versions() -> dict:
     """Python's version and each of :data:`PACKAGES`' ("unknown" where not installed)."""
     found = {"python": platform.python_version()}
-    for name in PACKAGES:
+    for name, distribution in PACKAGES.items():
         try:
-            found[name] = version(name)
+            found[name] = version(distribution)
         except PackageNotFoundError:
             found[name] = "unknown"
     return found

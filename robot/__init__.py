@@ -2,6 +2,6 @@
 their conformance suite, and the thin Zenoh node that runs one.
 
 The pure core (policy, selection, threshold, automata, ant, testbed) imports numpy and
-environment.streams only; node imports the wire (environment.protocol, bus) and never
+swarm.environment.model.streams only; node imports the wire (swarm.environment.wire.protocol, bus) and never
 the orchestrator.
 """

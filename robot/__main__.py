@@ -1,4 +1,4 @@
-"""`python -m robot`: run one robot process (the orchestrator and `swarm robot` start these).
+"""`python -m swarm.robot`: run one robot process (the orchestrator and `swarm robot` start these).
 
 Exit codes: 0 the run ended normally, 3 no Zenoh router reachable, 4 refused by
 the environment, 5 no environment (wrong run id, none in time, gone too long),
@@ -11,16 +11,16 @@ from __future__ import annotations
 import argparse
 import sys
 
-from environment import pki
-from environment import protocol as wire
-from environment.acl import robot_name
-from environment.errors import PkiError
-from robot.node import GIVE_UP_S, JOIN_TIMEOUT_S
-from robot.process import run_robot
+from swarm.environment.errors import PkiError
+from swarm.environment.security import pki
+from swarm.environment.security.acl import robot_name
+from swarm.environment.wire import protocol as wire
+from swarm.robot.node import GIVE_UP_S, JOIN_TIMEOUT_S
+from swarm.robot.process import run_robot
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m robot", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m swarm.robot", description=__doc__)
     parser.add_argument(
         "--connect", required=True, help="the environment's endpoint, e.g. tcp/127.0.0.1:7447"
     )

@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot.errors import PolicyConfigError
-from robot.policy import Feedback, Policy, RobotKeys
+from swarm.robot.errors import PolicyConfigError
+from swarm.robot.policy import Feedback, Policy, RobotKeys
 
 ON, SURPLUS = 1.0, 0.5
 JOINS = ("load", "uniform")

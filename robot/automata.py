@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot.errors import PolicyConfigError
-from robot.policy import Feedback, Policy, RobotKeys, check_selection
-from robot.selection import TINY_CELLS, select
+from swarm.robot.errors import PolicyConfigError
+from swarm.robot.policy import Feedback, Policy, RobotKeys, check_selection
+from swarm.robot.selection import TINY_CELLS, select
 
-SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
+SMALL_CELLS = 64  # below this, the compact path (see swarm.robot.selection)
 SOURCE_LRI = "de Lope, Maravall, Quinonez, Robotics and Autonomous Systems, 2013, eqs. 5-10"
 SOURCE_LRP = (
     "K. S. Narendra, M. A. L. Thathachar, Learning Automata: An Introduction, Prentice Hall, "

@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot.policy import Feedback, Policy, RobotKeys
-from robot.testbed import Broken, Case, feedback, robot_at, row, run, same, stimulus, triple
+from swarm.robot.policy import Feedback, Policy, RobotKeys
+from swarm.robot.testbed import Broken, Case, feedback, robot_at, row, run, same, stimulus, triple
 
 SPEED_ROBOTS = 10_000
 

@@ -1,7 +1,7 @@
 """Seeded fault injection on the robot's side of the link: delivery delay and duplicated choices.
 
 Loss, partitions and crashes are the environment's to inject (it owns the
-schedule both backends share, ``environment.faults``); a robot delays what it
+schedule both backends share, ``swarm.environment.model.faults``); a robot delays what it
 receives and sends, and may send a choice twice. Every decision is a pure
 function of (seed, robot, tick, purpose), so what was injected can be
 recomputed afterwards. Pure numpy.
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from environment import streams
-from environment.streams import Purpose
+from swarm.environment.model import streams
+from swarm.environment.model.streams import Purpose
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ the robot's questions: has the environment been gone longer than ``give_up_s``,
 did it come back (say hello again: a rejoin), and which runs *can* be seen when
 ours cannot (a wrong ``--run-id``). Zenoh and the standard library only.
 
-Exit codes of a robot process (``robot.process.run_robot``): 0 the run ended
+Exit codes of a robot process (``swarm.robot.process.run_robot``): 0 the run ended
 normally (the environment said stop), 3 no Zenoh router reachable, 4 refused by
 the environment, 5 no environment (a wrong run id, none within the join timeout,
 gone longer than ``--give-up-s``, or a run that never started: ``abort``), 6 it
@@ -23,8 +23,8 @@ import time
 
 import zenoh
 
-from environment import protocol as wire
-from environment.alarm import Alarm
+from swarm.environment.bus.alarm import Alarm
+from swarm.environment.wire import protocol as wire
 
 LOOK_S = 1.5  # how long a robot waits for its environment's token before looking around
 EXIT_OK, EXIT_NO_BUS, EXIT_REFUSED, EXIT_NO_ENV, EXIT_INTERRUPTED = 0, 3, 4, 5, 130

@@ -10,7 +10,7 @@ carries the run's configuration) or refused, then answer observations until
 told to stop (or to ``reset``: a standing swarm's next run, joined as a new robot), killed (an injected crash), or the environment has been gone
 longer than ``give_up_s``. When the environment comes back after losing it (a
 cut link), or asks it to, the robot says hello again (a *rejoin*), keeping its
-policy state or starting fresh (``restart``). Exit codes: ``robot.link``.
+policy state or starting fresh (``restart``). Exit codes: ``swarm.robot.link``.
 """
 
 from __future__ import annotations
@@ -25,16 +25,16 @@ import time
 
 import numpy as np
 
-from environment import bus
-from environment import protocol as wire
-from robot import link
-from robot.errors import PolicyConfigError, PolicyLoadError
-from robot.faults import FaultParams, Injector, silence
-from robot.held import Held
-from robot.keep import StateFile
-from robot.link import CRASHED_TO_RESTART, EnvLink, NoEnvironment
-from robot.policy import Feedback, RobotKeys
-from robot.registry import PolicySpec
+from swarm.environment.bus import session as bus
+from swarm.environment.wire import protocol as wire
+from swarm.robot import link
+from swarm.robot.delay_queue import DelayQueue
+from swarm.robot.errors import PolicyConfigError, PolicyLoadError
+from swarm.robot.faults import FaultParams, Injector, silence
+from swarm.robot.link import CRASHED_TO_RESTART, EnvLink, NoEnvironment
+from swarm.robot.policy import Feedback, RobotKeys
+from swarm.robot.registry import PolicySpec
+from swarm.robot.restart_state import StateFile
 
 HELLO_EVERY_S = 0.25
 JOIN_POLL_S = 0.005
@@ -98,7 +98,7 @@ class RobotNode:
         self.ahead: int | None = None  # a tick too far past it, believed if the next follows
         self.spec: PolicySpec | None = None
         self.params = None  # the policy's parameters, once welcomed
-        self.held = Held()  # messages delayed by injection, until due (a reset drops them)
+        self.held = DelayQueue()  # messages delayed by injection, until due (a reset drops them)
         self.last_tick = -1
         self.last_feedback_tick = -1
 
@@ -128,7 +128,7 @@ class RobotNode:
         hello = self._hello(rejoin=False)
         started, looked = time.monotonic(), False
         # Polls rather than a timed drain: a timed wait would leave a helper thread handing
-        # over every later message (one thread switch more per tick; see environment.bus).
+        # over every later message (one thread switch more per tick; see swarm.environment.bus.session).
         next_hello = 0.0
         while self.spec is None and not self.stopped:
             now = time.monotonic()
@@ -220,7 +220,7 @@ class RobotNode:
     def _wait_s(self) -> float | None:
         """Block until the next message, or until the next held (delayed) message is due;
         None when nothing is held: one thread hand-over cheaper than a timed wait
-        (environment.bus)."""
+        (swarm.environment.bus.session)."""
         return self.held.wait_s()
 
     # --- messages -------------------------------------------------------------------------
@@ -268,8 +268,8 @@ class RobotNode:
         """Whether to believe an observation of ``tick``, after the newest one heard of.
 
         Ticks come one by one, but for the silences of the fault schedule
-        (robot.faults.silence) and observations the hub dropped on a congested link (its
-        sends never block: environment.bus): up to SKIP ticks past those are believed
+        (swarm.robot.faults.silence) and observations the hub dropped on a congested link (its
+        sends never block: swarm.environment.bus.session): up to SKIP ticks past those are believed
         at once. One further ahead is believed only when another follows it in sequence
         (an outage's end): alone it is forged or garbled, and would make the robot ignore
         the real ones after it. (Before, a single dropped observation silenced a robot for
@@ -297,7 +297,7 @@ class RobotNode:
 
     def _restore(self, msg: wire.Welcome) -> None:
         """After a resumed environment: take back the state of its last acknowledged choice
-        and learn again from that choice's feedback (environment.checkpoint)."""
+        and learn again from that choice's feedback (swarm.environment.hub.checkpoint)."""
         restore = msg.config.get("restore") if self.spec is not None else None
         if restore is None or msg.nonce != self.nonce:
             return

@@ -14,10 +14,10 @@ leading run axes):
 (eq. 11); ``feedback`` is the :class:`Feedback` the environment computed after
 the work (docs/model.md step 5), the same for every policy. A policy draws
 randomness only from ``keys`` (:class:`RobotKeys`, counter-based streams of
-:mod:`environment.streams`), never from a global generator, and modifies none
+:mod:`swarm.environment.model.streams`), never from a global generator, and modifies none
 of its arguments.
 
-Imports: numpy and :mod:`environment.streams` only.
+Imports: numpy and :mod:`swarm.environment.model.streams` only.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from environment import streams
-from environment.streams import Purpose
-from robot.errors import PolicyConfigError, PolicyLoadError
+from swarm.environment.model import streams
+from swarm.environment.model.streams import Purpose
+from swarm.robot.errors import PolicyConfigError, PolicyLoadError
 
 CONTRACT_VERSION = 1
 PREFERS = ("max", "min", "none")

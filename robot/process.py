@@ -1,8 +1,8 @@
 """The whole life of one robot process: its Zenoh session, its node, its exit code.
 
 ``run_robot`` opens the session (a client of the environment's hub), runs
-:class:`robot.node.RobotNode` until the run ends, and turns how it ended into
-the exit code of ``robot.link`` (and one line saying why). Ctrl-C and SIGTERM
+:class:`swarm.robot.node.RobotNode` until the run ends, and turns how it ended into
+the exit code of ``swarm.robot.link`` (and one line saying why). Ctrl-C and SIGTERM
 unwind it cleanly; nothing is left open.
 """
 
@@ -11,10 +11,11 @@ from __future__ import annotations
 import signal
 import sys
 
-from environment import bus, pki
-from robot import link
-from robot.link import NoEnvironment
-from robot.node import GIVE_UP_S, JOIN_TIMEOUT_S, Refused, RobotNode
+from swarm.environment.bus import session as bus
+from swarm.environment.security import pki
+from swarm.robot import link
+from swarm.robot.link import NoEnvironment
+from swarm.robot.node import GIVE_UP_S, JOIN_TIMEOUT_S, Refused, RobotNode
 
 
 class Stop(BaseException):
@@ -36,7 +37,7 @@ def run_robot(
     restore: bool = False,
     report=None,
 ) -> int:
-    """The whole life of one robot process; returns its exit code (``robot.link``: 0 a
+    """The whole life of one robot process; returns its exit code (``swarm.robot.link``: 0 a
     normal end of run, 3 no bus, 4 refused, 5 no environment, 6 it cannot run the policy,
     75 an injected crash its launcher restarts, 130 interrupted). ``tls``: its certificate,
     for a secure run; ``state_dir``: where it keeps its state for a crash restart, and

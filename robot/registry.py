@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
 
-from robot import ant, automata, threshold
-from robot.errors import PolicyConfigError, PolicyLoadError
-from robot.policy import CONTRACT_VERSION, Policy
+from swarm.robot import ant, automata, threshold
+from swarm.robot.errors import PolicyConfigError, PolicyLoadError
+from swarm.robot.policy import CONTRACT_VERSION, Policy
 
 GROUP = "swarm.policies"
 BUILTINS = (
@@ -54,7 +54,7 @@ class Registry:
 
     def register(self, policy: Policy, origin: str = "registered") -> None:
         if not isinstance(policy, Policy):
-            raise PolicyLoadError(f"only a robot.policy.Policy can be registered: {policy!r}")
+            raise PolicyLoadError(f"only a swarm.robot.policy.Policy can be registered: {policy!r}")
         known = self._entries.get(policy.name)
         if known is not None and known.policy is not policy:
             raise PolicyLoadError(
@@ -132,7 +132,7 @@ def _why(err: BaseException) -> str:
 def _check(obj, where: str) -> Policy:
     if not isinstance(obj, Policy):
         raise PolicyLoadError(
-            f"{where} is a {type(obj).__name__}, not a robot.policy.Policy (contract version "
+            f"{where} is a {type(obj).__name__}, not a swarm.robot.policy.Policy (contract version "
             f"{CONTRACT_VERSION}; see docs/policies.md)"
         )
     return obj

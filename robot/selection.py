@@ -5,15 +5,15 @@ at random; ``random`` (the strictly random method) samples by inversion of the
 cumulative scores (docs/model.md step 3, "Selection, bit for bit"). Both take
 (..., N, K) scores and return (..., N) int64 choices, -1 idle. Pure numpy.
 
-Imports: numpy, :mod:`environment.streams`, the contract's keys.
+Imports: numpy, :mod:`swarm.environment.model.streams`, the contract's keys.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from environment import streams
-from robot.policy import RobotKeys
+from swarm.environment.model import streams
+from swarm.robot.policy import RobotKeys
 
 
 def select(rule: str, scores: np.ndarray, keys: RobotKeys, tick: int, may_idle: bool):
@@ -140,7 +140,9 @@ def _select_random_small(scores, key, tick, may_idle):
 # on Python floats (IEEE doubles, as numpy's): the same choices. A NaN score (whose order
 # Python's max() and numpy's maximum treat differently) goes to the numpy path above.
 
-TINY_CELLS = 16  # at most this many cells: Python floats (robot.threshold, robot.automata too)
+TINY_CELLS = (
+    16  # at most this many cells: Python floats (swarm.robot.threshold, swarm.robot.automata too)
+)
 
 
 def _tiny_or_small(tiny, small, scores, key, tick, may_idle):

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.policy import Feedback, Policy, RobotKeys
+from swarm.robot.policy import Feedback, Policy, RobotKeys
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 ``threshold``: thresholds that learn (eqs. 2-3); ``fixed``: Bonabeau's fixed
 thresholds, which never learn (a baseline). Both select by eq. 1's responses
-with the max or the random rule (:mod:`robot.selection`).
+with the max or the random rule (:mod:`swarm.robot.selection`).
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot.errors import PolicyConfigError
-from robot.policy import Feedback, Policy, RobotKeys, check_selection
-from robot.selection import TINY_CELLS, select
+from swarm.robot.errors import PolicyConfigError
+from swarm.robot.policy import Feedback, Policy, RobotKeys, check_selection
+from swarm.robot.selection import TINY_CELLS, select
 
-SMALL_CELLS = 64  # below this, the compact path (see robot.selection)
+SMALL_CELLS = 64  # below this, the compact path (see swarm.robot.selection)
 SOURCE_FIXED = (
     "E. Bonabeau, G. Theraulaz, J.-L. Deneubourg, 'Quantitative study of the fixed threshold "
     "model for the regulation of division of labour in insect societies', Proc. R. Soc. Lond. B "
@@ -114,7 +114,7 @@ def update_thresholds(
     performed = np.asarray(performed)
     if thresholds.size <= TINY_CELLS and performed.shape == thresholds.shape[:-1]:
         # one robot, in Python floats: the same additions and clipping (max, then min: as
-        # np.clip, NaN included), without a numpy call per step (robot.selection)
+        # np.clip, NaN included), without a numpy call per step (swarm.robot.selection)
         lo, hi = float(theta_min), float(theta_max)
         down, up = -float(sigma), float(sigma)
         rows = thresholds.reshape(-1, n_tasks).tolist()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import msgpack
 from hypothesis import strategies as st
 
-from environment import protocol as wire
+from swarm.environment.wire import protocol as wire
 
 LIMITS = wire.Limits(n_tasks=4, n_robots=10)
 NONCE = 123456789

@@ -1,18 +1,18 @@
 """Post-hoc analysis of run logs: reading MCAP logs back (torn ones too), the measures, plots.
 
-Owns logread, runlog, measures, delivery, staleness, conformance and plots. May import the
-core, ``orchestrator.config``/``stats`` and the simulator (for the oracle's
+Owns logread, runlog, measures, delivery, staleness, traces and plots. May import the
+core, ``swarm.orchestrator.config``/``stats`` and the simulator (for the oracle's
 reference); never the emulator's launcher or the CLI. Imports no Zenoh.
 """
 
-from orchestrator.analysis.logread import (
+from swarm.orchestrator.analysis.logread import (
     LogError,
     TornLogWarning,
     iter_messages,
     read_metadata,
     recover,
 )
-from orchestrator.analysis.measures import (
+from swarm.orchestrator.analysis.measures import (
     EMULATED_MEASURES,
     FAULT_MEASURES,
     MEASURES,
@@ -21,7 +21,7 @@ from orchestrator.analysis.measures import (
     curves,
     run_measures,
 )
-from orchestrator.analysis.runlog import RunLog, read_run
+from swarm.orchestrator.analysis.runlog import RunLog, read_run
 
 __all__ = [
     "EMULATED_MEASURES",

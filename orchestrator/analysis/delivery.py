@@ -1,6 +1,6 @@
 """How each robot's messages fared in an emulated run: sent, lost, delayed, rejected, stale.
 
-Pure functions of a :class:`orchestrator.analysis.runlog.RunLog`: the flags of
+Pure functions of a :class:`swarm.orchestrator.analysis.runlog.RunLog`: the flags of
 ``/robot/<id>/choice`` (in_time, late, dropped, lost, counted_tick) and the
 ``/fault`` events (loss, delay, rejected, crash), see docs/protocol.md.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.analysis.runlog import COUNTED, RunLog
+from swarm.orchestrator.analysis.runlog import COUNTED, RunLog
 
 _STATUSES = ("in_time", "late", "dropped", "lost")
 _COUNTS = ("made", "sent", *_STATUSES, "lost_obs", "lost_choices", "delayed", "rejected", "crashed")

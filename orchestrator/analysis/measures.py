@@ -1,6 +1,6 @@
 """The measures of docs/model.md from a run's log, as plain, JSON-ready values.
 
-:func:`run_measures` turns a :class:`orchestrator.analysis.runlog.RunLog` into
+:func:`run_measures` turns a :class:`swarm.orchestrator.analysis.runlog.RunLog` into
 every measure of one run; :func:`aggregate` gives their mean and 95% interval
 over runs. Pure functions of the decoded messages, apart from the oracle's
 makespan (a simulated reference run).
@@ -18,13 +18,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from environment.faults import FaultModel
-from orchestrator.analysis.delivery import message_counts, staleness
-from orchestrator.analysis.membership import membership_summary
-from orchestrator.analysis.runlog import COUNTED, RunLog
-from orchestrator.analysis.staleness import work_staleness
-from orchestrator.config import RunConfig
-from orchestrator.stats import summarize
+from swarm.environment.model.faults import FaultModel
+from swarm.orchestrator.analysis.delivery import message_counts, staleness
+from swarm.orchestrator.analysis.membership import membership_summary
+from swarm.orchestrator.analysis.runlog import COUNTED, RunLog
+from swarm.orchestrator.analysis.staleness import work_staleness
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.stats import summarize
 
 # Per-run scalar measures, in display order: (key, label, lower is better)
 MEASURES = (
@@ -196,7 +196,7 @@ def _state_kind(run: RunLog) -> tuple[str | None, str]:
 @lru_cache(maxsize=256)
 def oracle_makespan(cfg: RunConfig) -> float | None:
     """The oracle's makespan for this configuration and seed (run 0: the same arrivals)."""
-    from orchestrator.sim import simulate  # the simulator's start-up only when asked
+    from swarm.orchestrator.sim import simulate  # the simulator's start-up only when asked
 
     result = simulate(cfg.with_(algorithm="oracle", runs=1))
     return float(result.makespan[0]) if result.cleared[0] else None

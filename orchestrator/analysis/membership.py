@@ -7,7 +7,7 @@ holds the same timeline with each robot's host and address. Pure: no Zenoh.
 
 from __future__ import annotations
 
-from orchestrator.analysis.runlog import RunLog
+from swarm.orchestrator.analysis.runlog import RunLog
 
 EVENTS = {"join": "join", "leave": "leave", "crash": "leave"}
 

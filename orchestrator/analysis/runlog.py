@@ -2,7 +2,7 @@
 
 The simulator's logs (``swarm sim --out``) and the emulator's (``swarm up``) are
 read the same way: :func:`read_run` folds one log's messages into a RunLog.
-Imports no Zenoh and no matplotlib; the measures are in :mod:`orchestrator.analysis.measures`.
+Imports no Zenoh and no matplotlib; the measures are in :mod:`swarm.orchestrator.analysis.measures`.
 """
 
 from __future__ import annotations
@@ -13,10 +13,15 @@ import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from environment import checkpoint
-from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages, read_metadata
-from orchestrator.analysis.verify import Seal, Verdict, judge
-from orchestrator.config import RunConfig
+from swarm.environment.log import segments
+from swarm.orchestrator.analysis.logread import (
+    LogError,
+    TornLogWarning,
+    iter_messages,
+    read_metadata,
+)
+from swarm.orchestrator.analysis.verify import Seal, Verdict, judge
+from swarm.orchestrator.config import RunConfig
 
 COUNTED = ("in_time", "late")  # the choices that were work for a tick
 
@@ -34,7 +39,9 @@ class RunLog:
     faults: list[dict] = field(default_factory=list)
     summary: dict | None = None
     torn: str | None = None  # the TornLogWarning's text, if the log was torn
-    seal: Seal = field(default_factory=Seal)  # the digest as read (orchestrator.analysis.verify)
+    seal: Seal = field(
+        default_factory=Seal
+    )  # the digest as read (swarm.orchestrator.analysis.verify)
     verdict: Verdict | None = None  # complete and unaltered? (read_run fills it in)
     segments: list[str] = field(default_factory=list)  # a resumed run's logs, in order
 
@@ -95,7 +102,7 @@ def segments_of(path: str | os.PathLike, meta: dict) -> list[str]:
     run_id = meta.get("run_id")
     if meta.get("source") != "emulator" or not isinstance(run_id, str):
         return [os.fspath(path)]
-    chain = [os.fspath(p) for p in checkpoint.segment_paths(os.path.dirname(os.fspath(path)) or ".", run_id)]  # fmt: skip
+    chain = [os.fspath(p) for p in segments.segment_paths(os.path.dirname(os.fspath(path)) or ".", run_id)]  # fmt: skip
     if len(chain) < 2 or not any(os.path.samefile(path, p) for p in chain):
         return [os.fspath(path)]
     return chain

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.analysis.runlog import RunLog
+from swarm.orchestrator.analysis.runlog import RunLog
 
 
 def work_staleness(run: RunLog, ticks: int) -> dict | None:

@@ -1,7 +1,7 @@
 """Is a run log complete and unaltered? Its digest recomputed, and its signature checked.
 
 The recorder writes a running SHA-256 over the log's metadata and messages into
-the ``/summary`` record (``environment.digest``); a secure run's environment
+the ``/summary`` record (``swarm.environment.log.digest``); a secure run's environment
 also signs it. :func:`verify_log` reads the file again and says whether every
 byte it covers is still there and as written. Imports no Zenoh.
 """
@@ -13,8 +13,8 @@ import os
 import warnings
 from dataclasses import dataclass
 
-from environment.digest import SUMMARY, LogDigest
-from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
+from swarm.environment.log.digest import SUMMARY, LogDigest
+from swarm.orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
 
 VERIFIED, ALTERED, INCOMPLETE, UNSEALED = "verified", "altered", "incomplete", "unsealed"
 
@@ -106,8 +106,8 @@ def judge(path, seal: Seal, metadata: dict, torn: bool, ca=None) -> Verdict:
         text = f"{name} was altered: " + "; ".join(problems)
         return Verdict(ALTERED, text, digest.count, signed)
     if signed and ca is not None:
-        from environment import pki
-        from environment.errors import PkiError
+        from swarm.environment.errors import PkiError
+        from swarm.environment.security import pki
 
         try:
             pki.verify(bytes.fromhex(sealed["sha256"]), signature, ca)

@@ -4,6 +4,6 @@ The top of the house: may import every other orchestrator package, and nothing i
 Each command only parses, builds a typed config, calls into the packages and prints.
 """
 
-from orchestrator.cli.swarm import app, main
+from swarm.orchestrator.cli.swarm import app, main
 
 __all__ = ["app", "main"]

@@ -1,5 +1,5 @@
-"""`python -m orchestrator.cli`: the `swarm` command."""
+"""`python -m swarm.orchestrator.cli`: the `swarm` command."""
 
-from orchestrator.cli.swarm import main
+from swarm.orchestrator.cli.swarm import main
 
 main()

@@ -1,6 +1,6 @@
 """`swarm analyze`, `swarm compare` and `swarm log recover`: run logs in, measures out.
 
-A thin edge over orchestrator.analysis: it expands paths, turns a bad log into
+A thin edge over swarm.orchestrator.analysis: it expands paths, turns a bad log into
 one line on stderr with exit code 2, and prints: tables that fit the terminal,
 CSV, Markdown, or one JSON object (``--format``; ``--json`` is ``--format json``).
 """
@@ -15,9 +15,9 @@ from typing import Annotated
 
 import typer
 
-from orchestrator import analysis
-from orchestrator.analysis.logread import LogError, TornLogWarning
-from orchestrator.cli.sheets import Format
+from swarm.orchestrator import analysis
+from swarm.orchestrator.analysis.logread import LogError, TornLogWarning
+from swarm.orchestrator.cli.sheets import Format
 
 log_app = typer.Typer(help="Run log tools.", no_args_is_help=True)
 
@@ -111,15 +111,15 @@ def analyze(
     runs = analyse_paths(paths)
     result = {"n": len(runs), "runs": runs, "mean": analysis.aggregate(runs)}
     if plot is not None:
-        from orchestrator.analysis.plots import plot_runs
-        from orchestrator.cli.summaries import policy_label
+        from swarm.orchestrator.analysis.plots import plot_runs
+        from swarm.orchestrator.cli.summaries import policy_label
 
         loads, robots = analysis.curves(runs)
         first = runs[0]
         title = f"{policy_label(first)}, {first['robots']} robots, noise {first['noise']:g}"
         plot_runs(loads, robots, plot, title + (f" ({len(runs)} logs)" if len(runs) > 1 else ""))
         result["plot"] = str(plot)
-    from orchestrator.cli import tables
+    from swarm.orchestrator.cli import tables
 
     if fmt is Format.json:
         print(json.dumps(result))
@@ -138,7 +138,7 @@ def compare(
     json_out: JsonOpt = False,
 ) -> None:
     """The difference B - A of every measure, with its 95% Welch interval."""
-    from orchestrator.stats import welch
+    from swarm.orchestrator.stats import welch
 
     fmt = output_format(fmt, json_out)
     runs_a, runs_b = analyse_paths([a], with_series=False), analyse_paths([b], with_series=False)
@@ -171,7 +171,7 @@ def compare(
             }
         )
     result = {"a": str(a), "b": str(b), "n_a": len(runs_a), "n_b": len(runs_b), "measures": rows}
-    from orchestrator.cli import tables
+    from swarm.orchestrator.cli import tables
 
     if fmt is Format.json:
         print(json.dumps(result))
@@ -203,7 +203,7 @@ def verify(
     ] = None,
 ) -> None:
     """Say whether a run log is complete and unaltered (its digest, and signature with --pki)."""
-    from orchestrator.analysis.verify import verify_log
+    from swarm.orchestrator.analysis.verify import verify_log
 
     ca = None
     if pki_dir is not None:
@@ -226,7 +226,7 @@ def recover(
     force: Annotated[bool, typer.Option("--force", help="Replace DST if it exists.")] = False,
 ) -> None:
     """Rewrite a run log cut short (a killed run, no footer) as a valid indexed MCAP file."""
-    from orchestrator.analysis.logread import recover as rewrite
+    from swarm.orchestrator.analysis.logread import recover as rewrite
 
     try:
         count = rewrite(src, dst, overwrite=force)

@@ -11,9 +11,9 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli import fault_options as f
-from orchestrator.experiments import paper as ex
-from orchestrator.experiments import results
+from swarm.orchestrator.cli import fault_options as f
+from swarm.orchestrator.experiments import paper as ex
+from swarm.orchestrator.experiments import results
 
 app = typer.Typer(help="Reproduce published experiments.", no_args_is_help=True)
 
@@ -51,8 +51,8 @@ def _names(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
 
 
 def _policies(text: str) -> tuple[str, ...]:
-    from robot.errors import PolicyLoadError
-    from robot.registry import REGISTRY
+    from swarm.robot.errors import PolicyLoadError
+    from swarm.robot.registry import REGISTRY
 
     values = tuple(dict.fromkeys(x.strip() for x in text.split(",") if x.strip()))
     if not values:
@@ -129,9 +129,9 @@ def paper(
             "the grid is empty: give --static or some --lambdas", param_hint="'--lambdas'"
         )
     make_out(out)
-    from orchestrator.cli.tables import print_claims
-    from orchestrator.experiments import claims as cl
-    from orchestrator.experiments.report import report
+    from swarm.orchestrator.cli.tables import print_claims
+    from swarm.orchestrator.experiments import claims as cl
+    from swarm.orchestrator.experiments.report import report
 
     started = time.perf_counter()
     try:

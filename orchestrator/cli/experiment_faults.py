@@ -12,8 +12,8 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli.experiment import _floats, _names, _policies, app, make_out
-from orchestrator.experiments import faults as fx
+from swarm.orchestrator.cli.experiment import _floats, _names, _policies, app, make_out
+from swarm.orchestrator.experiments import faults as fx
 
 
 @app.command("faults")

@@ -13,9 +13,9 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli.experiment import _names, _policies, app, make_out
-from orchestrator.cli.options import parse_loads
-from orchestrator.experiments import latency as lx
+from swarm.orchestrator.cli.experiment import _names, _policies, app, make_out
+from swarm.orchestrator.cli.options import parse_loads
+from swarm.orchestrator.experiments import latency as lx
 
 
 def _levels(text: str, option: str) -> tuple[float, ...]:
@@ -107,7 +107,7 @@ def latency(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from orchestrator.experiments import latency_report as lr
+    from swarm.orchestrator.experiments import latency_report as lr
 
     started = time.perf_counter()
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())

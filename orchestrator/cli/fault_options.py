@@ -6,7 +6,7 @@
 A scenario file names a schedule with the same keys (``loss``, ``burst``,
 ``partition = ["0-9@100-150"]``, ``crash = ["3@50+20"]``, ``restart``, and an
 optional ``name``); options given on the command line override it. The result
-is a :class:`environment.faults.FaultModel`, part of the run's configuration.
+is a :class:`swarm.environment.model.faults.FaultModel`, part of the run's configuration.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from typing import Annotated
 
 import typer
 
-from environment.errors import ConfigError
-from environment.faults import Crash, FaultModel, Partition
+from swarm.environment.errors import ConfigError
+from swarm.environment.model.faults import Crash, FaultModel, Partition
 
 FAULTS = "Faults (simulator and emulator alike)"
 
@@ -179,7 +179,7 @@ TIMING_OPTIONS = ("obs_lag", "act_lag", "on_silence", "max_staleness")
 
 def build_timing(values: dict):
     """The run's Timing from a command's parameters (pass it ``locals()``)."""
-    from environment.timing import Timing
+    from swarm.environment.model.timing import Timing
 
     try:
         return Timing(**{name: values[name] for name in TIMING_OPTIONS})

@@ -15,13 +15,13 @@ from typing import Annotated
 
 import typer
 
-from environment.emulation import Emulation
-from environment.errors import ConfigError
-from environment.world import WorldParams
-from orchestrator.config import ORACLE, RunConfig
-from orchestrator.emulate.foxglove import DEFAULT_BIND
-from robot.errors import PolicyConfigError, PolicyLoadError
-from robot.registry import PolicySpec
+from swarm.environment.errors import ConfigError
+from swarm.environment.hub.emulation import Emulation
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.config import ORACLE, RunConfig
+from swarm.orchestrator.emulate.foxglove import DEFAULT_BIND
+from swarm.robot.errors import PolicyConfigError, PolicyLoadError
+from swarm.robot.registry import PolicySpec
 
 MODEL = "Model"
 POLICY = "Policy (see 'swarm policy list' and 'swarm policy show NAME')"
@@ -316,7 +316,7 @@ _HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>
 
 
 def check_run_id(run_id: str) -> str:
-    from environment.protocol import check_run_id as check
+    from swarm.environment.wire.protocol import check_run_id as check
 
     try:
         return check(run_id)
@@ -328,8 +328,8 @@ def pki_files(pki_dir: Path, names: list[str], connect: str | None = None):
     """The TLS files of each of ``names`` in a run's PKI directory (those of the first are
     returned); a usage error naming --pki if one is missing, or --connect if ``connect`` is
     not a TLS endpoint (a secure run is reached over TLS only)."""
-    from environment import pki
-    from environment.errors import PkiError
+    from swarm.environment.errors import PkiError
+    from swarm.environment.security import pki
 
     try:
         files = [pki.files(pki_dir, name) for name in names]

@@ -25,8 +25,8 @@ def init(
     force: Annotated[bool, typer.Option("--force", help="Replace an existing authority.")] = False,
 ) -> None:
     """Write a run's authority (ca.pem) and a certificate and key for env, watcher and each robot."""
-    from environment import pki
-    from environment.errors import PkiError
+    from swarm.environment.errors import PkiError
+    from swarm.environment.security import pki
 
     try:
         hosts = pki.parse_hosts(host)

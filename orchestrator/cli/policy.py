@@ -1,5 +1,5 @@
 """`swarm policy list|show|check`: the registered policies, one policy's contract, and its
-conformance check (``robot.conformance.check_policy``)."""
+conformance check (``swarm.robot.conformance.check_policy``)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli import options as o
-from robot.errors import PolicyConfigError, PolicyLoadError
-from robot.registry import REGISTRY, PolicySpec, parameter_types
+from swarm.orchestrator.cli import options as o
+from swarm.robot.errors import PolicyConfigError, PolicyLoadError
+from swarm.robot.registry import REGISTRY, PolicySpec, parameter_types
 
 app = typer.Typer(
     help="Task-selection policies: list them, show one, check one against the contract.",
@@ -148,7 +148,7 @@ def check(
 ) -> None:
     """The conformance suite: contract, purity, one robot = its batch row, same seed same
     trajectory, a long random run, and a speed figure. Exit code 1 if any check fails."""
-    from robot.conformance import check_policy
+    from swarm.robot.conformance import check_policy
 
     spec = _spec(name, param, param_file)
     report = check_policy(

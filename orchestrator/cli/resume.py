@@ -4,7 +4,7 @@ Everything comes from the log: the configuration, the emulation settings, the
 run id, the endpoint and how many robots this machine started. The new
 environment listens on the same endpoint (robots that lost theirs wait for it,
 ``swarm robot --give-up-s``), restores the last checkpoint of the run's latest
-segment (environment.checkpoint) and writes the next segment,
+segment (swarm.environment.hub.checkpoint) and writes the next segment,
 ``<run>.r<n>.mcap``; ``swarm analyze`` reads the segments as one run.
 """
 
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import typer
 
-from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages
-from orchestrator.analysis.runlog import run_metadata
+from swarm.orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages
+from swarm.orchestrator.analysis.runlog import run_metadata
 
 
 def _fail(message: str) -> typer.Exit:
@@ -38,8 +38,8 @@ def _last(path: Path, topic: str) -> dict | None:
 
 def plan(path: Path) -> dict:
     """What resuming the run of ``path`` takes; typer.Exit(2) with the reason if it cannot."""
-    from environment import checkpoint
-    from environment.emulation import Emulation
+    from swarm.environment.hub.emulation import Emulation
+    from swarm.environment.log import segments
 
     try:
         meta, cfg = run_metadata(path)
@@ -48,7 +48,7 @@ def plan(path: Path) -> dict:
     run_id = meta.get("run_id")
     if meta.get("source") != "emulator" or not isinstance(run_id, str):
         raise _fail(f"{path} is not the log of an emulated run ('swarm up'); nothing to resume")
-    chain = checkpoint.segment_paths(path.parent, run_id)
+    chain = segments.segment_paths(path.parent, run_id)
     if not chain:
         raise _fail(f"{path.parent / (run_id + '.mcap')} is missing: resume from the run's first log")  # fmt: skip
     summary = _last(chain[-1], "/summary")
@@ -56,7 +56,7 @@ def plan(path: Path) -> dict:
         raise _fail(f"run {run_id} ended normally ({chain[-1]} is complete); there is nothing to resume")  # fmt: skip
     ckpt, source = None, None
     for segment in reversed(chain):  # the latest segment may have died before its first one
-        ckpt = _last(segment, checkpoint.TOPIC)
+        ckpt = _last(segment, segments.CHECKPOINT)
         if ckpt is not None:
             source = segment
             break
@@ -66,7 +66,7 @@ def plan(path: Path) -> dict:
     listen = re.match(r"^[a-z]+/(?P<host>.+):(?P<port>\d+)$", meta.get("listen", ""))
     if listen is None:
         raise _fail(f"{path} does not say where its environment listened ('listen' metadata)")
-    log_path, n = checkpoint.next_segment(path.parent, run_id)
+    log_path, n = segments.next_segment(path.parent, run_id)
     return {
         "cfg": cfg,
         "emu": emu,
@@ -81,7 +81,7 @@ def plan(path: Path) -> dict:
 
 
 def resume_run(path: Path, *, quiet: bool, json_out: bool) -> None:
-    from orchestrator.emulate.run import run_emulation
+    from swarm.orchestrator.emulate.run import run_emulation
 
     p = plan(path)
     print(
@@ -94,6 +94,6 @@ def resume_run(path: Path, *, quiet: bool, json_out: bool) -> None:
         log_path=p["log_path"], live=not quiet and not json_out, resume=p["resume"],
         segment=p["segment"],
     )  # fmt: skip
-    from orchestrator.cli.summaries import finish_up
+    from swarm.orchestrator.cli.summaries import finish_up
 
     finish_up(summary, json_out)

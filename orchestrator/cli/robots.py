@@ -11,9 +11,9 @@ from typing import Annotated
 
 import typer
 
-from environment.acl import robot_name
-from orchestrator.cli.options import check_run_id, pki_files
-from orchestrator.cli.up import LeaseOpt, PkiOpt
+from swarm.environment.security.acl import robot_name
+from swarm.orchestrator.cli.options import check_run_id, pki_files
+from swarm.orchestrator.cli.up import LeaseOpt, PkiOpt
 
 
 class Restart(StrEnum):
@@ -54,8 +54,9 @@ def robot(
 
     Exits 0 after a normal end of run; otherwise with the robots' code (3 no router
     reachable, 4 refused, 5 no environment) and one line per distinct failure."""
-    from environment.bus import check_endpoint
-    from orchestrator.emulate.launch import RobotFleet, parse_ids
+    from swarm.environment.bus.session import check_endpoint
+    from swarm.environment.model.ids import parse_ids
+    from swarm.orchestrator.emulate.launch import RobotFleet
 
     run_id = check_run_id(run_id)
     try:
@@ -108,7 +109,7 @@ def _say_new(
     once no robot has added to it for SETTLE_S (or at the end)."""
     import time
 
-    from environment.membership import id_ranges
+    from swarm.environment.model.ids import format_ids
 
     grown = _GROWN if grown is None else grown
     now = time.monotonic()
@@ -124,7 +125,7 @@ def _say_new(
             continue
         said[text] |= new
         grown.pop(text, None)
-        which = id_ranges(sorted(new))
+        which = format_ids(sorted(new))
         line = text.replace("<id>", which) if len(new) == 1 else text
         print(f"robot{'s' if len(new) > 1 else ''} {which}: {line}", file=sys.stderr)
 

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli.up import LeaseOpt
+from swarm.orchestrator.cli.up import LeaseOpt
 
 
 def router(
@@ -27,8 +27,8 @@ def router(
     """Run a Zenoh router on this host: robots connect to it, it connects to the environment.
 
     Start it any time (it retries the environment); stop it with Ctrl-C (exit 130)."""
-    from environment.bus import check_endpoint
-    from orchestrator.emulate.router import run_router
+    from swarm.environment.bus.session import check_endpoint
+    from swarm.orchestrator.emulate.router import run_router
 
     for value, role, hint in (
         (connect, "connect", "'--connect'"),

@@ -9,11 +9,11 @@ from typing import Annotated
 
 import typer
 
-from environment.faults import FaultModel
-from orchestrator.cli import fault_options as f
-from orchestrator.cli import options as o
-from orchestrator.sim import simulate
-from orchestrator.sim.summary import sim_summary
+from swarm.environment.model.faults import FaultModel
+from swarm.orchestrator.cli import fault_options as f
+from swarm.orchestrator.cli import options as o
+from swarm.orchestrator.sim import simulate
+from swarm.orchestrator.sim.summary import sim_summary
 
 
 def sim(
@@ -65,7 +65,7 @@ def sim(
         )
     started = time.perf_counter()
     if out is not None:
-        from orchestrator.sim.log import write_sim_log
+        from swarm.orchestrator.sim.log import write_sim_log
 
         result = write_sim_log(cfg, out)
     else:
@@ -79,6 +79,6 @@ def sim(
     if json_out:
         print(json.dumps(summary))
     else:
-        from orchestrator.cli.summaries import print_sim_summary
+        from swarm.orchestrator.cli.summaries import print_sim_summary
 
         print_sim_summary(summary, out)

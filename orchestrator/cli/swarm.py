@@ -12,7 +12,7 @@ import sys
 
 import typer
 
-from orchestrator.cli.options import FOXGLOVE_DEFAULT
+from swarm.orchestrator.cli.options import FOXGLOVE_DEFAULT
 
 try:  # recent typer vendors click; older ones use the click package
     from typer._click import exceptions as click_errors
@@ -34,7 +34,7 @@ def _root() -> None:
 
 
 def _register() -> None:
-    from orchestrator.cli import (
+    from swarm.orchestrator.cli import (
         analyze,
         doctor,
         experiment,

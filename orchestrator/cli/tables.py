@@ -7,14 +7,14 @@ from pathlib import Path
 from rich.console import Console
 from rich.text import Text
 
-from orchestrator.analysis import (
+from swarm.orchestrator.analysis import (
     EMULATED_MEASURES,
     FAULT_MEASURES,
     MEASURES,
     STALENESS_MEASURES,
 )
-from orchestrator.cli.sheets import Column, Sheet, csv_text, markdown, print_sheets
-from orchestrator.cli.summaries import policy_label
+from swarm.orchestrator.cli.sheets import Column, Sheet, csv_text, markdown, print_sheets
+from swarm.orchestrator.cli.summaries import policy_label
 
 
 def _f(x, digits: int = 1) -> str:
@@ -153,14 +153,14 @@ def analysis_csv(result: dict) -> str:
 
 def _membership(runs: list[dict]) -> Sheet:
     """One row per emulated run: joins, rejoins, leaves, who left, and from which hosts."""
-    from environment.membership import id_ranges
+    from swarm.environment.model.ids import format_ids
 
     heads = ("joins", "rejoins", "leaves", "left", "hosts")
     sheet = Sheet("membership", [Column("run", "left"), *(Column(h) for h in heads)])
     for r in runs:
         m = r.get("membership")
         if m:
-            left = id_ranges(m["left"]) if m["left"] else "-"
+            left = format_ids(m["left"]) if m["left"] else "-"
             sheet.add(
                 _name(r), str(m["joins"]), str(m["rejoins"]), str(m["leaves"]), left,
                 ", ".join(m["hosts"]),

@@ -9,11 +9,11 @@ from typing import Annotated
 
 import typer
 
-from environment.emulation import Emulation
-from environment.errors import ConfigError
-from orchestrator.cli import fault_options as f
-from orchestrator.cli import options as o
-from orchestrator.config import ORACLE
+from swarm.environment.errors import ConfigError
+from swarm.environment.hub.emulation import Emulation
+from swarm.orchestrator.cli import fault_options as f
+from swarm.orchestrator.cli import options as o
+from swarm.orchestrator.config import ORACLE
 
 EMU = "Emulation"
 
@@ -175,7 +175,7 @@ def up(
 ) -> None:
     """Run the process emulator: an environment hub and one OS process per robot, over Zenoh."""
     if resume is not None:
-        from orchestrator.cli.resume import resume_run
+        from swarm.orchestrator.cli.resume import resume_run
 
         return resume_run(resume, quiet=quiet, json_out=json_out)
     if algorithm == ORACLE:
@@ -223,8 +223,8 @@ def up(
     for name, log_path in zip(names, log_paths, strict=True):
         if log_path.exists():
             raise typer.BadParameter(log_exists(log_dir, name), param_hint="'--run-id'")
-    from orchestrator.emulate.foxglove import FoxgloveError
-    from orchestrator.emulate.run import run_standing
+    from swarm.orchestrator.emulate.foxglove import FoxgloveError
+    from swarm.orchestrator.emulate.run import run_standing
 
     try:
         summaries = run_standing(
@@ -241,7 +241,7 @@ def up(
         )
     except FoxgloveError as err:
         raise typer.BadParameter(str(err), param_hint="'--foxglove'") from None
-    from orchestrator.cli.summaries import finish_standing, finish_up
+    from swarm.orchestrator.cli.summaries import finish_standing, finish_up
 
     if runs == 1:
         finish_up(summaries[0], json_out)
@@ -274,8 +274,8 @@ def _check_security(pki_dir: Path | None, spawn: int, host: str) -> None:
                 file=sys.stderr,
             )
         return
-    from environment import pki
-    from environment.errors import PkiError
+    from swarm.environment.errors import PkiError
+    from swarm.environment.security import pki
 
     try:
         pki.check_run(pki_dir, spawn)

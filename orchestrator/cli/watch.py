@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from orchestrator.cli import options as o
+from swarm.orchestrator.cli import options as o
 
 
 def watch(
@@ -42,7 +42,7 @@ def watch(
 ) -> None:
     """Watch a run live (loads, robots per task, tick rate, membership, messages, faults) until
     it ends, then print its summary; started before the run, it waits for it."""
-    from environment.bus import check_endpoint
+    from swarm.environment.bus.session import check_endpoint
 
     try:
         check_endpoint(connect, "connect")
@@ -53,8 +53,8 @@ def watch(
     serve = None if foxglove is None else o.parse_host_port(foxglove, "--foxglove")
     from rich.console import Console
 
-    from orchestrator.emulate import follow as f
-    from orchestrator.emulate.foxglove import FoxgloveError
+    from swarm.orchestrator.emulate import follow as f
+    from swarm.orchestrator.emulate.foxglove import FoxgloveError
 
     if json_out:
         view = f.JsonView()
@@ -70,6 +70,6 @@ def watch(
         print(f"swarm watch: {outcome.error}", file=sys.stderr)
         raise typer.Exit(1)
     if not json_out:
-        from orchestrator.cli.summaries import print_up_summary
+        from swarm.orchestrator.cli.summaries import print_up_summary
 
         print_up_summary(outcome.summary, title=f"swarm watch: run {run_id}")

@@ -16,10 +16,10 @@ import sys
 import time
 from dataclasses import dataclass
 
-from environment import bus
-from environment.faults import FaultModel
-from orchestrator.config import RunConfig
-from orchestrator.emulate.live import Watcher, render
+from swarm.environment.bus import session as bus
+from swarm.environment.model.faults import FaultModel
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.emulate.live import Watcher, render
 
 POLL_S = 0.125
 LINE_EVERY_S = 1.0
@@ -140,7 +140,7 @@ def follow(
     bridge = None
     try:
         if foxglove is not None:
-            from orchestrator.emulate.foxglove import FoxgloveBridge
+            from swarm.orchestrator.emulate.foxglove import FoxgloveBridge
 
             bridge = FoxgloveBridge(*foxglove, run_id)
             say(f"swarm watch: Foxglove WebSocket at {bridge.url}")
@@ -200,7 +200,7 @@ def finished(status: dict) -> dict:
 
 def optimum_of(cfg: RunConfig, summary: dict) -> dict:
     """The oracle's makespan on the same arrivals (it is optimal, so it clears by our makespan)."""
-    from orchestrator.sim import simulate
+    from swarm.orchestrator.sim import simulate
 
     makespan = summary.get("makespan")
     if not makespan or not isinstance(makespan, int):

@@ -14,8 +14,8 @@ from __future__ import annotations
 import json
 import time
 
-from environment import records
-from environment.recorder import schema_body, schema_name_for
+from swarm.environment.log import records
+from swarm.environment.log.recorder import schema_body, schema_name_for
 
 DEFAULT_PORT = 8765  # Foxglove's own default
 DEFAULT_BIND = f"127.0.0.1:{DEFAULT_PORT}"

@@ -1,6 +1,6 @@
 """Starting and stopping the processes of an emulated run.
 
-The environment is a subprocess (``python -m environment``). Robots are started
+The environment is a subprocess (``python -m swarm.environment``). Robots are started
 from a ``forkserver`` multiprocessing context whose server preloads the robot
 module (numpy, msgpack, zenoh imported, no session opened): each robot is still
 its own OS process with its own Zenoh session, opened after the fork, but
@@ -30,7 +30,7 @@ def _robot_context():
     global _CONTEXT
     if _CONTEXT is None:
         _CONTEXT = multiprocessing.get_context("forkserver")
-        _CONTEXT.set_forkserver_preload(["robot.process"])
+        _CONTEXT.set_forkserver_preload(["swarm.robot.process"])
     return _CONTEXT
 
 
@@ -70,10 +70,10 @@ def _stop_forkserver() -> None:
 def _robot_main(
     connect: str, run_id: str, robot: int, lease_ms: int | None, pki_dir, options: dict, reports
 ) -> None:
-    from environment import pki
-    from environment.acl import robot_name
-    from robot.link import same_words
-    from robot.process import run_robot
+    from swarm.environment.security import pki
+    from swarm.environment.security.acl import robot_name
+    from swarm.robot.link import same_words
+    from swarm.robot.process import run_robot
 
     def report(robot: int, code: int, text: str) -> None:
         # one small write to a pipe shared by all robots: atomic (under PIPE_BUF)
@@ -132,7 +132,7 @@ class RobotFleet:
 
     def revive(self) -> list[int]:
         """Start again every robot whose injected crash is one to come back from."""
-        from robot.link import CRASHED_TO_RESTART
+        from swarm.robot.link import CRASHED_TO_RESTART
 
         due = [r for r, p in self.processes.items() if p.exitcode == CRASHED_TO_RESTART]
         if due:
@@ -182,7 +182,7 @@ class EnvironmentProcess:
         cmd = [
             sys.executable,
             "-m",
-            "environment",
+            "swarm.environment",
             "--listen",
             listen,
             "--run-id",
@@ -243,22 +243,3 @@ class EnvironmentProcess:
 def send_signal(pid: int, sig: int) -> None:
     with contextlib.suppress(ProcessLookupError):
         os.kill(pid, sig)
-
-
-def parse_ids(text: str) -> list[int]:
-    """``0-9,12,20-21`` to a sorted list of robot ids."""
-    ids: set[int] = set()
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        lo, _, hi = part.partition("-")
-        if not lo.isdigit() or (hi and not hi.isdigit()):
-            raise ValueError(f"robot ids must look like 0-9,12: {text!r}")
-        a, b = int(lo), int(hi or lo)
-        if b < a:
-            raise ValueError(f"empty id range {part!r} in {text!r}")
-        ids.update(range(a, b + 1))
-    if not ids:
-        raise ValueError(f"no robot ids in {text!r}")
-    return sorted(ids)

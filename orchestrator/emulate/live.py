@@ -22,8 +22,9 @@ from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 
-from environment import bus, records
-from environment import protocol as wire
+from swarm.environment.bus import session as bus
+from swarm.environment.log import records
+from swarm.environment.wire import protocol as wire
 
 PHASES = ("waiting", "running", "done")
 SHOWN_FAULTS = 5

@@ -18,8 +18,8 @@ import statistics
 import time
 from dataclasses import dataclass, field
 
-from environment import bus
-from environment import protocol as wire
+from swarm.environment.bus import session as bus
+from swarm.environment.wire import protocol as wire
 
 TCP_TIMEOUT_S = 3.0
 ROUND_TRIPS = 5
@@ -180,6 +180,6 @@ def _status(session, run: str) -> dict | None:
 
 
 def _ranges(ids: list[int]) -> str:
-    from environment.membership import id_ranges
+    from swarm.environment.model.ids import format_ids
 
-    return id_ranges(ids)
+    return format_ids(ids)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 import time
 
-from environment import bus
+from swarm.environment.bus import session as bus
 
 UNLINGER_EVERY_S = 1.0
 

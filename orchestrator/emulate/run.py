@@ -15,12 +15,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from environment import bus, pki
-from environment.emulation import Emulation
-from orchestrator.config import RunConfig
-from orchestrator.emulate.follow import POLL_S, LiveView, optimum_of
-from orchestrator.emulate.launch import EnvironmentProcess, RobotFleet, send_signal
-from orchestrator.provenance import versions
+from swarm.environment.bus import session as bus
+from swarm.environment.hub.emulation import Emulation
+from swarm.environment.security import pki
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.emulate.follow import POLL_S, LiveView, optimum_of
+from swarm.orchestrator.emulate.launch import EnvironmentProcess, RobotFleet, send_signal
+from swarm.orchestrator.provenance import versions
 
 
 def run_emulation(cfg: RunConfig, emu: Emulation, *, log_path: Path, **kwargs) -> dict:
@@ -55,7 +56,7 @@ def run_standing(
     then says why).
 
     ``on_run(summary)`` is told each run's (raw) summary as it ends. ``resume``: a
-    checkpoint to carry an earlier run on from (environment.checkpoint), and ``segment``
+    checkpoint to carry an earlier run on from (swarm.environment.hub.checkpoint), and ``segment``
     the metadata saying which segment of that run this log is."""
     started_ns = time.time_ns()
     cfg, log_path = cfgs[0], log_paths[0]
@@ -96,7 +97,7 @@ def run_standing(
     }
     bridge = None
     if foxglove is not None:  # before any process: a port in use then costs nothing
-        from orchestrator.emulate.foxglove import FoxgloveBridge
+        from swarm.orchestrator.emulate.foxglove import FoxgloveBridge
 
         bridge = FoxgloveBridge(*foxglove, run_id)
         say(f"swarm up: Foxglove WebSocket at {bridge.url}")
@@ -108,7 +109,7 @@ def run_standing(
     interrupted = False
     try:
         fleet.start(range(spawn))
-        from orchestrator.emulate.live import Watcher
+        from swarm.orchestrator.emulate.live import Watcher
 
         watcher = Watcher(
             connect,

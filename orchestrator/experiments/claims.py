@@ -1,7 +1,7 @@
 """The paper's four claims (docs/model.md, "What the paper claims") tested on an experiment's outcomes.
 
 Each claim is measured as effect sizes on makespans with 95% Welch intervals
-(orchestrator.stats.contrast) and given a verdict from what the data say,
+(swarm.orchestrator.stats.contrast) and given a verdict from what the data say,
 agreeing with the paper or not. Pure: outcomes in, dicts and Markdown out.
 """
 
@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orchestrator.experiments.paper import ALGORITHMS, NAMES, Outcome, Setting
-from orchestrator.stats import contrast, proportion
+from swarm.orchestrator.experiments.paper import ALGORITHMS, NAMES, Outcome, Setting
+from swarm.orchestrator.stats import contrast, proportion
 
 CLAIMS = {
     1: "Noise does not hurt RTM; sometimes it helps.",

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from environment.faults import Crash, FaultModel, Partition
-from environment.world import WorldParams
-from orchestrator.config import RunConfig
-from orchestrator.stats import summarize
+from swarm.environment.model.faults import Crash, FaultModel, Partition
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.stats import summarize
 
 KINDS = {  # kind -> (levels, the x axis label)
     "loss": ((0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5), "loss probability per message"),
@@ -131,7 +131,7 @@ Progress = Callable[[str, int], None]
 
 def simulate_faults(plan: FaultPlan, progress: Progress | None = None) -> list[Result]:
     """Every cell in the batch simulator (its repetitions and both oracles in one batch)."""
-    from orchestrator.sim import simulate_many
+    from swarm.orchestrator.sim import simulate_many
 
     results = []
     by_line: dict[tuple, list[Cell]] = {}
@@ -172,9 +172,9 @@ def emulate_subset(
 
     One standing swarm per mode makes every run without crashes; a crash schedule's run has
     a fresh swarm of its own (crashed processes cannot be reset for the next run)."""
-    from environment.emulation import Emulation
-    from orchestrator.analysis.conformance import trace_differences
-    from orchestrator.emulate.run import run_standing
+    from swarm.environment.hub.emulation import Emulation
+    from swarm.orchestrator.analysis.traces import trace_differences
+    from swarm.orchestrator.emulate.run import run_standing
 
     log_dir.mkdir(parents=True, exist_ok=True)
     differences = []
@@ -255,7 +255,7 @@ def row(r: Result) -> dict:
 
 
 def write_csv(results: Sequence[Result], path: Path) -> Path:
-    from orchestrator.experiments.results import write_rows
+    from swarm.orchestrator.experiments.results import write_rows
 
     return write_rows((row(r) for r in results), COLUMNS, path)
 
@@ -282,7 +282,7 @@ def write_figures(results: Sequence[Result], out_dir: Path, label: str) -> list[
     """One figure per load mode: a panel per fault kind, a line per algorithm/rule (the
     ratio to the fault-aware optimum, mean and 95% band; dotted, the ratio to the
     fault-free one), emulated runs as markers."""
-    from orchestrator.analysis.plots import _pyplot, _save, _wrap
+    from swarm.orchestrator.analysis.plots import _pyplot, _save, _wrap
 
     plt = _pyplot()
     written = []

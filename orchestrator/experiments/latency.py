@@ -18,7 +18,7 @@ choice.
 Every cell (algorithm, rule, level) is simulated ``runs`` times (repetition r:
 seed + r) at its mapped lags. ``--emulate`` runs ``emulate_runs`` repetitions
 of some levels asynchronously, reads each log's work staleness back
-(orchestrator.analysis.staleness) and compares the emulated makespan with the
+(swarm.orchestrator.analysis.staleness) and compares the emulated makespan with the
 simulator's 95% prediction interval at the mapped lags and at the *matched*
 lags, the whole ticks nearest the staleness the emulated run measured.
 """
@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from environment.timing import Timing
-from environment.world import WorldParams
-from orchestrator.config import RunConfig
-from orchestrator.stats import summarize, t975
+from swarm.environment.model.timing import Timing
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.stats import summarize, t975
 
 LEVELS = (0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0)
 MAX_RHO = 5.0
@@ -69,7 +69,7 @@ def stalled_robots(choices: dict, robots: int, ticks: int, rho: float) -> int:
     """Robots of an emulated run that stopped deciding: no counted choice decided on any of the
     observations of its last 10 + 3 lag_ticks(rho) ticks (their work there is staler than any
     delay of rho explains). ``choices``: RunLog.choices."""
-    from orchestrator.analysis.runlog import COUNTED
+    from swarm.orchestrator.analysis.runlog import COUNTED
 
     since = ticks - 10 - 3 * lag_ticks(rho)
     if since <= 0:
@@ -145,7 +145,7 @@ class Emulated:
     repetition: int
     makespan: float | None  # None: did not clear by max_ticks
     ticks: int
-    staleness: dict | None  # orchestrator.analysis.staleness.work_staleness
+    staleness: dict | None  # swarm.orchestrator.analysis.staleness.work_staleness
     tick_ms: float | None  # the tick period it measured: wall time / ticks
     stalled: int = 0  # robots that stopped deciding (stalled_robots)
     error: str | None = None
@@ -191,7 +191,7 @@ class Simulated:
         return self._done[key]
 
     def need(self, keys) -> None:
-        from orchestrator.sim import simulate_many
+        from swarm.orchestrator.sim import simulate_many
 
         todo = sorted({k for k in keys if k not in self._done})
         runs = range(self.plan.runs)
@@ -205,7 +205,7 @@ class Simulated:
             )
 
     def optimum(self, algorithm: str, selection: str) -> np.ndarray:
-        from orchestrator.sim import simulate_many
+        from swarm.orchestrator.sim import simulate_many
 
         key = (algorithm, selection)
         if key not in self._optimum:
@@ -249,10 +249,10 @@ def emulate_latency(
 ) -> None:
     """The emulated levels, asynchronously (one-way delay rho T / 2 each way, no jitter);
     fills each Result's ``emulated`` and simulates the matched lags it needs."""
-    from environment.emulation import Emulation
-    from orchestrator.analysis.runlog import read_run
-    from orchestrator.analysis.staleness import work_staleness
-    from orchestrator.emulate.run import run_emulation
+    from swarm.environment.hub.emulation import Emulation
+    from swarm.orchestrator.analysis.runlog import read_run
+    from swarm.orchestrator.analysis.staleness import work_staleness
+    from swarm.orchestrator.emulate.run import run_emulation
 
     log_dir.mkdir(parents=True, exist_ok=True)
     for result in results:

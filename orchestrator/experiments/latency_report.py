@@ -1,16 +1,16 @@
 """The latency experiment's outputs: results.csv, the figures and REPORT.md, from its rows
-(orchestrator.experiments.latency.row)."""
+(swarm.orchestrator.experiments.latency.row)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
 
-from orchestrator.experiments.latency import COLUMNS, lag_ticks
+from swarm.orchestrator.experiments.latency import COLUMNS, lag_ticks
 
 
 def write_csv(rows: Sequence[dict], path: Path) -> Path:
-    from orchestrator.experiments.results import write_rows
+    from swarm.orchestrator.experiments.results import write_rows
 
     return write_rows(rows, COLUMNS, path)
 
@@ -27,7 +27,7 @@ def _of(rows: Sequence[dict], line: str) -> list[dict]:
 def write_figures(rows: Sequence[dict], out_dir: Path, label: str) -> list[Path]:
     """latency.png (makespan_figure) and, with emulated cells, latency-staleness.png
     (staleness_figure)."""
-    from orchestrator.analysis.plots import _save
+    from swarm.orchestrator.analysis.plots import _save
 
     written = [_save(makespan_figure(rows, label), out_dir / "latency.png")]
     if any(r["staleness_mean"] is not None for r in rows):
@@ -40,7 +40,7 @@ def makespan_figure(rows: Sequence[dict], label: str):
     (dark band) and the 95% prediction interval of one run (light band) at the mapped lags,
     the oracle's makespan (dashed), the emulated runs as triangles (an x: robots stalled),
     the simulator's run with the emulated run's seed at its matched lags as a +."""
-    from orchestrator.analysis.plots import _pyplot, _wrap
+    from swarm.orchestrator.analysis.plots import _pyplot, _wrap
 
     plt = _pyplot()
     lines = _lines(rows)
@@ -97,7 +97,7 @@ def makespan_figure(rows: Sequence[dict], label: str):
 def staleness_figure(rows: Sequence[dict], label: str):
     """The staleness of the work the emulator measured (mean, p90 as a bar) against rho, with
     the mapping's L + A and the line staleness = rho; a run with stalled robots as an x."""
-    from orchestrator.analysis.plots import _pyplot, _wrap
+    from swarm.orchestrator.analysis.plots import _pyplot, _wrap
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 4.6))

@@ -6,9 +6,9 @@ uses seed ``seed + r``, run 0 of that seed: what the lockstep emulator does for
 that seed, so ``--emulate`` reproduces the simulated experiment run for run,
 and the settings share their random numbers (thresholds drawn at start, noise).
 
-results.csv and the figures are written by :mod:`orchestrator.experiments.results`, the
-claims by :mod:`orchestrator.experiments.claims`, REPORT.md by
-:mod:`orchestrator.experiments.report`. Imports no Zenoh unless asked to emulate.
+results.csv and the figures are written by :mod:`swarm.orchestrator.experiments.results`, the
+claims by :mod:`swarm.orchestrator.experiments.claims`, REPORT.md by
+:mod:`swarm.orchestrator.experiments.report`. Imports no Zenoh unless asked to emulate.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from environment.faults import FaultModel
-from environment.world import WorldParams
-from orchestrator.config import RunConfig
-from robot.registry import PolicySpec, parameter_types
+from swarm.environment.model.faults import FaultModel
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.config import RunConfig
+from swarm.robot.registry import PolicySpec, parameter_types
 
 ALGORITHMS = ("threshold", "automata")  # the paper's; any registered policy may join them
 SELECTIONS = ("max", "random")
@@ -163,7 +163,7 @@ Progress = Callable[[str, int], None]  # (what is being run, settings finished s
 
 def simulate_plan(plan: Plan, progress: Progress | None = None) -> list[Outcome]:
     """Every setting in the batch simulator, one batch per (algorithm, selection, mode)."""
-    from orchestrator.sim import simulate_many
+    from swarm.orchestrator.sim import simulate_many
 
     settings = plan.settings()
     batches: dict[tuple, list[Setting]] = {}
@@ -208,10 +208,10 @@ def _outcome(setting: Setting, results, oracle) -> Outcome:
 def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) -> list[Outcome]:
     """Every setting in the process emulator (lockstep), then its logs: one standing swarm
     per robot count, whose robot processes make every run of that count, one after the other
-    (orchestrator.emulate.run.run_standing)."""
-    from environment.emulation import Emulation
-    from orchestrator import analysis
-    from orchestrator.emulate.run import run_standing
+    (swarm.orchestrator.emulate.run.run_standing)."""
+    from swarm.environment.hub.emulation import Emulation
+    from swarm.orchestrator import analysis
+    from swarm.orchestrator.emulate.run import run_standing
 
     log_dir.mkdir(parents=True, exist_ok=True)
     swarms: dict[int, list[tuple[Setting, int, RunConfig, Path]]] = {}
@@ -264,7 +264,7 @@ def emulate_plan(plan: Plan, log_dir: Path, progress: Progress | None = None) ->
 
 
 def _outcome_of_logs(setting: Setting, runs: list[dict]) -> Outcome:
-    from orchestrator.analysis import curves
+    from swarm.orchestrator.analysis import curves
 
     def col(key):
         return np.array([np.nan if r[key] is None else r[key] for r in runs], dtype=float)

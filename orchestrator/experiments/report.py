@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from orchestrator.experiments.claims import Claim
-from orchestrator.experiments.paper import NAMES, Outcome
-from orchestrator.experiments.results import row
+from swarm.orchestrator.experiments.claims import Claim
+from swarm.orchestrator.experiments.paper import NAMES, Outcome
+from swarm.orchestrator.experiments.results import row
 
 
 def _table(columns: Sequence[str], rows: Sequence[Sequence]) -> str:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.experiments.paper import FIGURES, NAMES, Outcome
-from orchestrator.stats import summarize
+from swarm.orchestrator.experiments.paper import FIGURES, NAMES, Outcome
+from swarm.orchestrator.stats import summarize
 
 # --- results.csv -----------------------------------------------------------------------------
 
@@ -73,7 +73,7 @@ def _cell(value):
 
 def write_figures(outcomes: Sequence[Outcome], out_dir: Path, runs_label: str) -> list[Path]:
     """fig4..fig7 (those the grid has data for): rows rule (x lambda0), columns noise."""
-    from orchestrator.analysis.plots import plot_grid
+    from swarm.orchestrator.analysis.plots import plot_grid
 
     written = []
     figures = dict(FIGURES)

@@ -2,11 +2,11 @@
 
 Owns ``simulate``/``simulate_many`` (engine, batch, workers), the simulated run log
 (``log``) and the ``swarm sim --json`` summary. May import the core
-(``environment``'s pure modules, ``robot.policy``) and ``orchestrator.config``/``stats``/
+(``environment``'s pure modules, ``swarm.robot.policy``) and ``swarm.orchestrator.config``/``stats``/
 ``provenance``; never the emulator, the analysis or the CLI.
 """
 
-from orchestrator.sim.batch import SimResult, TickRecord, task_major
-from orchestrator.sim.engine import simulate, simulate_many
+from swarm.orchestrator.sim.batch import SimResult, TickRecord, task_major
+from swarm.orchestrator.sim.engine import simulate, simulate_many
 
 __all__ = ["SimResult", "TickRecord", "simulate", "simulate_many", "task_major"]

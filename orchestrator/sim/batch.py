@@ -1,9 +1,9 @@
 """The batch simulator's state: per-run parameters and results, chunks of runs stepped together.
 
 A chunk holds some runs of a batch and steps them one tick through the pure
-core (``environment.world``, ``robot.policy``), arrays task-major so that the
+core (``swarm.environment.model.world``, ``swarm.robot.policy``), arrays task-major so that the
 per-task slices are contiguous. Imports numpy, the core and
-``orchestrator.config``; the loop that drives chunks is :mod:`orchestrator.sim.engine`.
+``swarm.orchestrator.config``; the loop that drives chunks is :mod:`swarm.orchestrator.sim.engine`.
 """
 
 from __future__ import annotations
@@ -13,15 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from environment import oracle, streams, world
-from environment.streams import Purpose
-from orchestrator.config import ORACLE, RunConfig
-from orchestrator.sim.contract import check_choice, check_state
-from orchestrator.sim.faults import BatchFaults, TickFaults
-from orchestrator.sim.pipeline import Pipeline
-from orchestrator.sim.workers import shared_zeros
-from robot.errors import PolicyLoadError
-from robot.policy import Feedback, RobotKeys
+from swarm.environment.model import oracle, streams, world
+from swarm.environment.model.streams import Purpose
+from swarm.orchestrator.config import ORACLE, RunConfig
+from swarm.orchestrator.sim.contract import check_choice, check_state
+from swarm.orchestrator.sim.faults import BatchFaults, TickFaults
+from swarm.orchestrator.sim.pipeline import Pipeline
+from swarm.orchestrator.sim.workers import shared_zeros
+from swarm.robot.errors import PolicyLoadError
+from swarm.robot.policy import Feedback, RobotKeys
 
 NEVER = np.iinfo(np.int64).max  # the last arrival tick of arrivals that never end
 
@@ -251,7 +251,7 @@ class Chunk:
 
     def _step_through_pipeline(self, tick: int) -> None:
         """A tick with faults or lags: decisions on the observation of tick - L reach the
-        environment A ticks later; robots work on their commitments (orchestrator.sim.pipeline)."""
+        environment A ticks later; robots work on their commitments (swarm.orchestrator.sim.pipeline)."""
         runs, pipe = self.runs, self.pipe
         faults = self.now if self.faults is not None else None
         shape = self.pipe.task.shape

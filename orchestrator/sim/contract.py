@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot.errors import PolicyLoadError
+from swarm.robot.errors import PolicyLoadError
 
 
 def check_choice(name: str, choice, shape: tuple[int, ...], n_tasks: int) -> None:

@@ -26,9 +26,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from orchestrator.config import RunConfig
-from orchestrator.sim.batch import Chunk, Runs, SimResult, TickRecord
-from orchestrator.sim.workers import Serial, can_fork, run_forked, shared_zeros
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.sim.batch import Chunk, Runs, SimResult, TickRecord
+from swarm.orchestrator.sim.workers import Serial, can_fork, run_forked, shared_zeros
 
 CHUNK_CELLS = 160_000  # robots x tasks per chunk: the best of cache misses vs call overhead
 PARALLEL_CELLS = 1 << 18  # below this, a second worker costs more than it gains

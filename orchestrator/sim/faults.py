@@ -1,7 +1,7 @@
 """The fault schedule of a batch of runs, tick by tick: who is alive, cut off, or lost a message.
 
 The same schedule as the environment process computes for run 0
-(``environment.faults``): at the start of tick t the robots whose restart is due
+(``swarm.environment.model.faults``): at the start of tick t the robots whose restart is due
 come back, then the crashes of t kill robots among those alive, then the
 partitions of t cut robots off, then each link direction loses its message or
 not. A robot *decides* at t when it is alive, not cut off and its observation
@@ -14,7 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from environment.faults import FaultModel, Links, crash_victims, link_keys, partition_members
+from swarm.environment.model.faults import (
+    FaultModel,
+    Links,
+    crash_victims,
+    link_keys,
+    partition_members,
+)
 
 
 @dataclass

@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from environment import records
-from environment.injection import Injection
-from environment.recorder import Recorder
-from orchestrator.config import RunConfig
-from orchestrator.provenance import versions
-from orchestrator.sim import SimResult, TickRecord, simulate
-from robot.policy import RobotKeys
+from swarm.environment.log import records
+from swarm.environment.log.recorder import Recorder
+from swarm.environment.model.injection import Injection
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.provenance import versions
+from swarm.orchestrator.sim import SimResult, TickRecord, simulate
+from swarm.robot.policy import RobotKeys
 
 TICK_NS = 1_000_000
 

@@ -1,4 +1,4 @@
-"""Commitments and the lag model for the rows of a chunk (``environment.timing``).
+"""Commitments and the lag model for the rows of a chunk (``swarm.environment.model.timing``).
 
 What the batch simulator steps when a run has faults or lags: each robot's
 commitment (the task it works on until a newer choice replaces it), the
@@ -15,8 +15,8 @@ import collections
 
 import numpy as np
 
-from environment.timing import Timing
-from robot.policy import Feedback
+from swarm.environment.model.timing import Timing
+from swarm.robot.policy import Feedback
 
 
 class Pipeline:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.sim import SimResult
-from orchestrator.stats import summarize
+from swarm.orchestrator.sim import SimResult
+from swarm.orchestrator.stats import summarize
 
 
 def sim_summary(result: SimResult, optimum: SimResult, aware: SimResult | None = None) -> dict:

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages
+from swarm.orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages
 
-SWARM = [sys.executable, "-m", "orchestrator.cli"]
+SWARM = [sys.executable, "-m", "swarm.orchestrator.cli"]
 
 
 def _descendants(pid: int) -> set[int]:

@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from environment.recorder import Recorder
-from orchestrator.config import RunConfig
+from swarm.environment.log.recorder import Recorder
+from swarm.orchestrator.config import RunConfig
 
 PNG = b"\x89PNG\r\n\x1a\n"
 SMALL = ("--robots", "6", "--loads", "20,10,15,5")

@@ -11,9 +11,9 @@ import msgpack
 import pytest
 import zenoh
 
-from environment import bus
-from environment import protocol as wire
-from orchestrator.analysis.logread import iter_messages
+from swarm.environment.bus import session as bus
+from swarm.environment.wire import protocol as wire
+from swarm.orchestrator.analysis.logread import iter_messages
 
 
 @pytest.mark.parametrize(
@@ -36,7 +36,10 @@ from orchestrator.analysis.logread import iter_messages
         (["up", "--listen", "nohost"], "--listen"),
         (["robot", "--connect", "tcp/127.0.0.1:7447", "--run-id", "x", "--ids", "9-3"], "ids"),
         (["sim", "--algorithm", "no_such_mod:POLICY"], "install the package that provides it"),
-        (["sim", "--algorithm", "robot.threshold:response"], "not a robot.policy.Policy"),
+        (
+            ["sim", "--algorithm", "swarm.robot.threshold:response"],
+            "not a swarm.robot.policy.Policy",
+        ),
         (["sim", "--algorithm", "lrp", "--param", "learning_rate=2"], "--learning-rate must be"),
         (
             ["sim", "--algorithm", "ant", "--param", "leave=often"],

@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from environment import bus
-from environment import protocol as wire
+from swarm.environment.bus import session as bus
+from swarm.environment.wire import protocol as wire
 
 pytestmark = pytest.mark.slow
 

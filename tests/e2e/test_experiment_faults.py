@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from orchestrator.experiments.faults import KINDS
+from swarm.orchestrator.experiments.faults import KINDS
 
 pytestmark = pytest.mark.slow
 
@@ -42,8 +42,8 @@ def test_a_small_fault_grid_writes_curves_a_table_and_emulates_a_subset(swarm, t
 def test_the_figures_have_no_text_over_text():
     import numpy as np
 
-    from orchestrator.analysis import plots
-    from orchestrator.experiments import faults as fx
+    from swarm.orchestrator.analysis import plots
+    from swarm.orchestrator.experiments import faults as fx
 
     plan = fx.FaultPlan(runs=2, robots=4)
     results = [

@@ -9,13 +9,13 @@ import json
 
 import pytest
 
-from environment.timing import Timing
-from environment.world import WorldParams
-from orchestrator.analysis.runlog import read_run
-from orchestrator.analysis.staleness import work_staleness
-from orchestrator.config import RunConfig
-from orchestrator.experiments.latency import lags
-from orchestrator.sim import simulate
+from swarm.environment.model.timing import Timing
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.analysis.runlog import read_run
+from swarm.orchestrator.analysis.staleness import work_staleness
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.experiments.latency import lags
+from swarm.orchestrator.sim import simulate
 
 pytestmark = pytest.mark.slow
 GRID = ("--robots", "4", "--loads", "20,30,40", "--runs", "2", "--seed", "3", "--max-ticks", "300")

@@ -9,11 +9,11 @@ import json
 
 import pytest
 
-from environment.faults import Crash, FaultModel, Partition
-from environment.world import WorldParams
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.analysis.logread import read_metadata
-from orchestrator.sim.log import write_sim_log
+from swarm.environment.model.faults import Crash, FaultModel, Partition
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.analysis.logread import read_metadata
+from swarm.orchestrator.analysis.traces import trace_differences
+from swarm.orchestrator.sim.log import write_sim_log
 from tests.e2e.test_up import check_world, read_log
 
 pytestmark = pytest.mark.slow
@@ -61,7 +61,7 @@ def test_lockstep_with_faults_is_the_simulator(swarm, tmp_path, kind, algorithm,
         *("--seed", "4", "--run-id", "f", "--max-ticks", "2000", *options),
     )
     assert summary["cleared"], summary
-    from orchestrator.config import RunConfig
+    from swarm.orchestrator.config import RunConfig
 
     world = WorldParams(loads=LOADS, max_ticks=2000)
     cfg = RunConfig.of(algorithm, {"selection": selection}, world=world, robots=ROBOTS, seed=4)

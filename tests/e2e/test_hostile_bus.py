@@ -13,12 +13,12 @@ import msgpack
 import pytest
 import zenoh
 
-from environment import bus
-from environment import protocol as wire
-from environment.world import WorldParams
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.analysis.logread import iter_messages
-from orchestrator.config import RunConfig
+from swarm.environment.bus import session as bus
+from swarm.environment.model.world import WorldParams
+from swarm.environment.wire import protocol as wire
+from swarm.orchestrator.analysis.logread import iter_messages
+from swarm.orchestrator.analysis.traces import trace_differences
+from swarm.orchestrator.config import RunConfig
 
 pytestmark = pytest.mark.slow
 RUN = "hostile"

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import pytest
 
-from environment import protocol as wire
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
-from orchestrator.analysis.runlog import read_run, run_metadata
+from swarm.environment.wire import protocol as wire
+from swarm.orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
+from swarm.orchestrator.analysis.runlog import read_run, run_metadata
+from swarm.orchestrator.analysis.traces import trace_differences
 from tests.e2e.conftest import _descendants, live_worlds
 from tests.lanhosts import LabHosts, unavailable
 
@@ -164,7 +164,8 @@ def test_one_percent_packet_loss_on_a_host_keeps_lockstep_equal(swarm, tmp_path,
 
 HELLO_OF_ANOTHER_VERSION = """
 import sys, time, msgpack, zenoh
-from environment import bus, protocol as wire
+from swarm.environment.bus import session as bus
+from swarm.environment.wire import protocol as wire
 run, connect, wire_v, version = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 s = bus.open_session(bus.make_config("client", connect=[connect]))
 token = s.liveliness().declare_token(wire.alive_key(run, 4))
@@ -326,7 +327,7 @@ def test_a_killed_environment_is_resumed_and_the_run_counts_every_tick_once(swar
     while len(live_worlds(path)) < 150 or not _checkpoints(path):
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.1)
-    env = [p for p in _descendants(up.pid) if b"-m\x00environment" in _cmdline(p)]
+    env = [p for p in _descendants(up.pid) if b"-m\x00swarm.environment" in _cmdline(p)]
     assert len(env) == 1
     os.kill(env[0], signal.SIGKILL)
     first = swarm.wait(up, timeout=60)
@@ -389,7 +390,7 @@ def test_a_resumed_run_goes_on_without_the_robots_that_do_not_come_back(swarm, t
     while len(live_worlds(path)) < 100 or not _checkpoints(path):
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.1)
-    env = [p for p in _descendants(up.pid) if b"-m\x00environment" in _cmdline(p)]
+    env = [p for p in _descendants(up.pid) if b"-m\x00swarm.environment" in _cmdline(p)]
     os.kill(env[0], signal.SIGKILL)
     swarm.wait(up, timeout=60)
     gave_up = swarm.wait(quitter, timeout=60)

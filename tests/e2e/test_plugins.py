@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-from environment import bus
-from orchestrator.analysis.logread import iter_messages, read_metadata
-from robot.registry import REGISTRY
+from swarm.environment.bus import session as bus
+from swarm.orchestrator.analysis.logread import iter_messages, read_metadata
+from swarm.robot.registry import REGISTRY
 from tests.e2e.conftest import Swarm
 
 pytestmark = pytest.mark.slow
@@ -91,8 +91,8 @@ def _trace_differences(python: Path, log: Path, args: list[str]) -> list[str]:
     """The emulated log against the simulator, computed where the plug-in is installed."""
     code = (
         "import json, sys\n"
-        "from orchestrator.analysis.conformance import trace_differences\n"
-        "from orchestrator.analysis.runlog import run_metadata\n"
+        "from swarm.orchestrator.analysis.traces import trace_differences\n"
+        "from swarm.orchestrator.analysis.runlog import run_metadata\n"
         "print(json.dumps(trace_differences(sys.argv[1], run_metadata(sys.argv[1])[1])))\n"
     )
     done = subprocess.run([python, "-c", code, str(log)], capture_output=True, text=True)

@@ -9,7 +9,7 @@ import pytest
 BROKEN = """
 import dataclasses
 import numpy as np
-from robot.policy import Policy
+from swarm.robot.policy import Policy
 
 @dataclasses.dataclass(frozen=True)
 class Params:

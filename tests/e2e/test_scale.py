@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import pytest
 
-from environment.world import WorldParams
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.config import RunConfig
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.analysis.traces import trace_differences
+from swarm.orchestrator.config import RunConfig
 
 pytestmark = pytest.mark.slow
 

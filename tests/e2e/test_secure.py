@@ -11,11 +11,12 @@ import time
 import pytest
 import zenoh
 
-from environment import bus, pki
-from environment import protocol as wire
-from environment.world import WorldParams
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.config import RunConfig
+from swarm.environment.bus import session as bus
+from swarm.environment.model.world import WorldParams
+from swarm.environment.security import pki
+from swarm.environment.wire import protocol as wire
+from swarm.orchestrator.analysis.traces import trace_differences
+from swarm.orchestrator.config import RunConfig
 
 pytestmark = pytest.mark.slow
 RUN = "secure"

@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-from orchestrator.analysis.logread import iter_messages, read_metadata
+from swarm.orchestrator.analysis.logread import iter_messages, read_metadata
 
 CONTRACT = {
     "algorithm",
@@ -110,7 +110,7 @@ def test_out_writes_every_tick_of_the_run(swarm, tmp_path):
 
 def test_the_robot_entry_point_stays_lean():
     code = (
-        "import sys, robot.node, robot.__main__; "
+        "import sys, swarm.robot.node, swarm.robot.__main__; "
         "heavy = [m for m in ('typer', 'rich', 'matplotlib', 'mcap', 'click') if m in sys.modules]; "
         "print(heavy); sys.exit(1 if heavy else 0)"
     )

@@ -11,10 +11,10 @@ import time
 
 import pytest
 
-from environment.faults import FaultModel
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.analysis.logread import read_metadata
-from orchestrator.analysis.runlog import read_run
+from swarm.environment.model.faults import FaultModel
+from swarm.orchestrator.analysis.logread import read_metadata
+from swarm.orchestrator.analysis.runlog import read_run
+from swarm.orchestrator.analysis.traces import trace_differences
 from tests.e2e.conftest import _descendants
 
 pytestmark = pytest.mark.slow

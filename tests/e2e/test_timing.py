@@ -1,4 +1,4 @@
-"""Asynchrony as the project models it (environment.timing): commitments, staleness, and the lag
+"""Asynchrony as the project models it (swarm.environment.model.timing): commitments, staleness, and the lag
 model both backends share, through the real `swarm up` and its log."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from environment.faults import FaultModel
-from environment.timing import Timing
-from environment.world import WorldParams
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.analysis.runlog import COUNTED, read_run
-from orchestrator.config import RunConfig
+from swarm.environment.model.faults import FaultModel
+from swarm.environment.model.timing import Timing
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.analysis.runlog import COUNTED, read_run
+from swarm.orchestrator.analysis.traces import trace_differences
+from swarm.orchestrator.config import RunConfig
 from tests.e2e.test_up import check_world, read_log
 
 pytestmark = pytest.mark.slow

@@ -12,10 +12,10 @@ import warnings
 import numpy as np
 import pytest
 
-from environment.world import WorldParams
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
-from orchestrator.config import RunConfig
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
+from swarm.orchestrator.analysis.traces import trace_differences
+from swarm.orchestrator.config import RunConfig
 from tests.e2e.conftest import _descendants, live_worlds
 
 pytestmark = pytest.mark.slow
@@ -212,7 +212,7 @@ def test_ctrl_c_stops_cleanly_and_leaves_a_readable_log(swarm, tmp_path):
 def test_robots_may_join_late_and_leave_mid_run(swarm, tmp_path):
     """Robot 3 runs on another 'host' (`swarm robot`), leaves mid-run, and a new process for
     id 3 joins late and works; a robot with an id outside the run is refused at once."""
-    from environment import bus
+    from swarm.environment.bus import session as bus
 
     port = bus.free_tcp_port()
     logs = tmp_path / "logs"
@@ -319,7 +319,7 @@ def test_a_killed_orchestrator_takes_its_run_down_cleanly(swarm, tmp_path):
 
 
 def test_robots_with_no_router_to_reach_say_so_once_without_rust_paths(swarm):
-    from environment import bus
+    from swarm.environment.bus import session as bus
 
     port = bus.free_tcp_port()  # nothing listens there
     args = ("--connect", f"tcp/127.0.0.1:{port}", "--run-id", "nobody", "--ids", "0-3")

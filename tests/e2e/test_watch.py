@@ -11,10 +11,10 @@ import time
 
 import pytest
 
-from environment import bus
-from environment.recorder import schema_body
-from orchestrator.analysis.conformance import trace_differences
-from orchestrator.analysis.logread import iter_messages
+from swarm.environment.bus import session as bus
+from swarm.environment.log.recorder import schema_body
+from swarm.orchestrator.analysis.logread import iter_messages
+from swarm.orchestrator.analysis.traces import trace_differences
 from tests.e2e.conftest import live_worlds
 from tests.e2e.foxglove_client import SUBPROTOCOLS, FoxgloveClient, url_in
 from tests.e2e.test_up import config

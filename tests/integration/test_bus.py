@@ -1,4 +1,4 @@
-"""environment.bus against real Zenoh on tcp/127.0.0.1:<free port>, multicast off.
+"""swarm.environment.bus.session against real Zenoh on tcp/127.0.0.1:<free port>, multicast off.
 
 The test process is the router (the hub); the robot side is a client in a
 subprocess, never a fork. Every subprocess is stopped (SIGINT, wait, SIGKILL)
@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from environment import bus
+from swarm.environment.bus import session as bus
 
 ROOT = Path(__file__).resolve().parents[2]
 MESSAGES = 1000
@@ -32,7 +32,7 @@ WAIT_S = 10.0
 CHILD = r"""
 import ctypes, signal, sys
 sys.path.insert(0, sys.argv[1])
-from environment import bus
+from swarm.environment.bus import session as bus
 
 ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: never outlive the test
 endpoint, prefix, wait = sys.argv[2], sys.argv[3], sys.argv[4]

@@ -8,13 +8,13 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from environment import bus
-from environment import protocol as wire
-from environment.emulation import Emulation
-from environment.node import EnvironmentNode
-from environment.recorder import Recorder
-from orchestrator.config import RunConfig
-from robot import node as robot_node
+from swarm.environment.bus import session as bus
+from swarm.environment.hub.emulation import Emulation
+from swarm.environment.hub.node import EnvironmentNode
+from swarm.environment.log.recorder import Recorder
+from swarm.environment.wire import protocol as wire
+from swarm.orchestrator.config import RunConfig
+from swarm.robot import node as robot_node
 from tests.strategies import NONCE, msgpack_values, near_valid_bodies, near_valid_maps
 
 RUN = "hostile"

@@ -19,8 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from environment.recorder import Recorder
-from orchestrator.analysis.logread import (
+from swarm.environment.log.recorder import Recorder
+from swarm.orchestrator.analysis.logread import (
     LogError,
     LogMessage,
     TornLogWarning,
@@ -182,7 +182,7 @@ def test_flusher_saves_messages_while_the_writer_is_idle(tmp_path):
 
 CHILD = """
 import sys, time
-from environment.recorder import Recorder
+from swarm.environment.log.recorder import Recorder
 rec = Recorder(sys.argv[1], metadata={"run": "crash"}, flush_s=0.2)
 t0 = time.monotonic()
 tick = 0
@@ -342,7 +342,7 @@ def _log_bytes(path, fast: bool, many: bool) -> tuple[bytes, dict]:
 
 @pytest.mark.parametrize("many", [False, True])
 def test_the_fast_message_path_writes_the_same_bytes_as_mcap(tmp_path, many):
-    """The recorder's own message appender (environment.mcap_append.MessageAppender) is in use,
+    """The recorder's own message appender (swarm.environment.log.mcap_append.MessageAppender) is in use,
     and gives the file the mcap writer's add_message gives, byte for byte, statistics and
     indexes included; write_many is write, record by record."""
     probe = Recorder(tmp_path / "probe.mcap")

@@ -10,11 +10,11 @@ import time
 import numpy as np
 import pytest
 
-from environment import bus
-from environment import protocol as wire
-from orchestrator.config import RunConfig
-from robot.policy import Feedback, RobotKeys
-from robot.registry import PolicySpec
+from swarm.environment.bus import session as bus
+from swarm.environment.wire import protocol as wire
+from swarm.orchestrator.config import RunConfig
+from swarm.robot.policy import Feedback, RobotKeys
+from swarm.robot.registry import PolicySpec
 
 RUN = "node-test"
 

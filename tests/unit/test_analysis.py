@@ -9,15 +9,15 @@ import warnings
 import numpy as np
 import pytest
 
-from environment.recorder import Recorder
-from environment.world import WorldParams
-from orchestrator import analysis
-from orchestrator.analysis import delivery, measures, runlog
-from orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages, recover
-from orchestrator.config import RunConfig
-from orchestrator.sim import simulate
-from orchestrator.sim.log import write_sim_log
-from orchestrator.stats import contrast, proportion, welch
+from swarm.environment.log.recorder import Recorder
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator import analysis
+from swarm.orchestrator.analysis import delivery, measures, runlog
+from swarm.orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages, recover
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.sim import simulate
+from swarm.orchestrator.sim.log import write_sim_log
+from swarm.orchestrator.stats import contrast, proportion, welch
 
 
 def config(

@@ -8,14 +8,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from environment import checkpoint
-from environment.commitments import Commitment, Commitments
-from environment.counters import Counters
-from environment.faults import FaultModel
-from environment.feedback import SentObservations
-from environment.injection import Injection
-from environment.membership import Membership
-from environment.timing import Timing
+from swarm.environment.hub import checkpoint
+from swarm.environment.hub.counters import Counters
+from swarm.environment.hub.membership import Membership
+from swarm.environment.log import segments
+from swarm.environment.model.commitments import Commitment, Commitments
+from swarm.environment.model.faults import FaultModel
+from swarm.environment.model.feedback import SentObservations
+from swarm.environment.model.injection import Injection
+from swarm.environment.model.timing import Timing
 
 
 def _node(robots: int = 4, timing: Timing | None = None) -> SimpleNamespace:
@@ -99,9 +100,9 @@ def test_a_checkpoint_that_does_not_fit_the_run_is_refused(change):
 
 
 def test_segments_are_named_in_order_without_gaps(tmp_path):
-    assert checkpoint.segment_paths(tmp_path, "lab1") == []
+    assert segments.segment_paths(tmp_path, "lab1") == []
     (tmp_path / "lab1.mcap").write_bytes(b"")
-    assert checkpoint.next_segment(tmp_path, "lab1") == (tmp_path / "lab1.r1.mcap", 1)
+    assert segments.next_segment(tmp_path, "lab1") == (tmp_path / "lab1.r1.mcap", 1)
     (tmp_path / "lab1.r1.mcap").write_bytes(b"")
     (tmp_path / "lab1.r3.mcap").write_bytes(b"")  # after a gap: not part of the run
-    assert checkpoint.segment_paths(tmp_path, "lab1") == [tmp_path / "lab1.mcap", tmp_path / "lab1.r1.mcap"]  # fmt: skip
+    assert segments.segment_paths(tmp_path, "lab1") == [tmp_path / "lab1.mcap", tmp_path / "lab1.r1.mcap"]  # fmt: skip

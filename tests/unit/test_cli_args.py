@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from orchestrator.cli.swarm import with_optional_values
-from orchestrator.emulate.foxglove import DEFAULT_BIND
+from swarm.orchestrator.cli.swarm import with_optional_values
+from swarm.orchestrator.emulate.foxglove import DEFAULT_BIND
 
 
 @pytest.mark.parametrize(

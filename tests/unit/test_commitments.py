@@ -1,7 +1,7 @@
-"""Commitments (environment.commitments), as properties: what each robot works on, tick by tick.
+"""Commitments (swarm.environment.model.commitments), as properties: what each robot works on, tick by tick.
 
 A random stream of choices (each decided on some observation tick, arriving at
-some tick) against the rules of environment.timing, checked with an independent
+some tick) against the rules of swarm.environment.model.timing, checked with an independent
 reading of them.
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from environment.commitments import Commitments
-from environment.timing import Timing
+from swarm.environment.model.commitments import Commitments
+from swarm.environment.model.timing import Timing
 
 ROBOTS = 3
 

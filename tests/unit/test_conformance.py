@@ -6,9 +6,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from robot.conformance import check_policy
-from robot.policy import Policy
-from robot.registry import BUILTINS
+from swarm.robot.conformance import check_policy
+from swarm.robot.policy import Policy
+from swarm.robot.registry import BUILTINS
 
 FAST = dict(examples=15, long_robots=50, long_ticks=300, speed_robots=0)
 

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from environment.errors import ConfigError
-from environment.faults import (
+from swarm.environment.errors import ConfigError
+from swarm.environment.model.faults import (
     Crash,
     FaultModel,
     Links,

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from environment.timing import Timing
-from environment.world import WorldParams
-from orchestrator.config import RunConfig
-from orchestrator.experiments import latency as lx
-from orchestrator.sim import simulate_many
-from orchestrator.stats import summarize
+from swarm.environment.model.timing import Timing
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.experiments import latency as lx
+from swarm.orchestrator.sim import simulate_many
+from swarm.orchestrator.stats import summarize
 
 
 @pytest.mark.parametrize(
@@ -98,8 +98,8 @@ def _rows(lines, levels, emulated):
 @pytest.mark.parametrize("lines", [[("threshold", "max")], [("threshold", "max"), ("automata", "max"),
                                    ("threshold", "random"), ("automata", "random")]])  # fmt: skip
 def test_the_figures_have_no_text_over_text(lines):
-    from orchestrator.analysis import plots
-    from orchestrator.experiments import latency_report as lr
+    from swarm.orchestrator.analysis import plots
+    from swarm.orchestrator.experiments import latency_report as lr
 
     rows = _rows(lines, lx.LEVELS, (0.0, 1.0, 5.0))
     rows[-1].update(stalled_robots=7, staleness_mean=40.0, staleness_p90=80)  # off the scale
@@ -112,7 +112,7 @@ def test_the_figures_have_no_text_over_text(lines):
 
 
 def test_the_report_says_which_emulated_cells_are_inside():
-    from orchestrator.experiments import latency_report as lr
+    from swarm.orchestrator.experiments import latency_report as lr
 
     rows = _rows([("threshold", "max")], (0.0, 1.0), (1.0,))
     rows[1].update(inside_mapped=True, matched_lag=1, matched_makespan_mean=41.0,
@@ -149,7 +149,7 @@ def test_a_robot_that_stopped_deciding_is_stalled():
 def test_bad_levels_are_a_bad_parameter(text):
     import typer
 
-    from orchestrator.cli.experiment_latency import _levels
+    from swarm.orchestrator.cli.experiment_latency import _levels
 
     with pytest.raises(typer.BadParameter, match="expected"):
         _levels(text, "'--levels'")

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.analysis import plots
-from orchestrator.experiments import paper, results
+from swarm.orchestrator.analysis import plots
+from swarm.orchestrator.experiments import paper, results
 
 
 @pytest.fixture

@@ -11,10 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from robot import ant, automata
-from robot.errors import PolicyConfigError
-from robot.policy import Feedback, RobotKeys
-from robot.registry import PolicySpec
+from swarm.robot import ant, automata
+from swarm.robot.errors import PolicyConfigError
+from swarm.robot.policy import Feedback, RobotKeys
+from swarm.robot.registry import PolicySpec
 
 K = 4
 simplex_rows = hnp.arrays(np.float64, (6, K), elements=st.floats(0.01, 1.0)).map(

@@ -5,11 +5,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from environment import streams
-from robot import automata, threshold
-from robot import selection as core
-from robot.policy import Feedback, RobotKeys
-from robot.registry import REGISTRY, PolicySpec
+from swarm.environment.model import streams
+from swarm.robot import automata, threshold
+from swarm.robot import selection as core
+from swarm.robot.policy import Feedback, RobotKeys
+from swarm.robot.registry import REGISTRY, PolicySpec
 
 K = 4
 finite = st.floats(0.0, 1e4, allow_nan=False)

@@ -9,10 +9,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from environment import protocol as wire
-from environment.digest import LogDigest
-from environment.membership import AGAIN, INVITE_EVERY_S, JOINED, Membership, id_ranges
-from environment.rejections import Rejections
+from swarm.environment.hub.membership import AGAIN, INVITE_EVERY_S, JOINED, Membership
+from swarm.environment.hub.rejections import Rejections
+from swarm.environment.log.digest import LogDigest
+from swarm.environment.model.ids import format_ids
+from swarm.environment.wire import protocol as wire
 from tests.strategies import LIMITS, VALID, msgpack_values, near_valid_maps
 
 
@@ -157,7 +158,7 @@ def per_tick_bodies(draw):
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=per_tick_bodies(), payload=payloads)
 def test_the_inline_checks_of_obs_and_choice_agree_with_the_schemas(case, payload):
-    """environment.protocol's inline decode of the per-tick messages accepts exactly what the
+    """swarm.environment.wire.protocol's inline decode of the per-tick messages accepts exactly what the
     field schemas accept, with the same values (and leaves the refusals to them)."""
     cls, near = case
     for data in (near, payload):
@@ -222,8 +223,8 @@ def test_another_swarm_version_is_refused_naming_both():
 
 
 def test_id_ranges_read_as_a_human_would_write_them():
-    assert id_ranges([0, 1, 2, 5, 7, 8]) == "0-2,5,7-8"
-    assert id_ranges([3]) == "3" and id_ranges([]) == ""
+    assert format_ids([0, 1, 2, 5, 7, 8]) == "0-2,5,7-8"
+    assert format_ids([3]) == "3" and format_ids([]) == ""
 
 
 def test_a_hello_of_another_wire_version_is_read_only_to_say_why():

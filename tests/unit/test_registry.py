@@ -7,13 +7,13 @@ import sys
 import numpy as np
 import pytest
 
-from environment.errors import RobotRefused
-from environment.membership import Membership
-from orchestrator.config import RunConfig
-from robot import threshold
-from robot.errors import PolicyConfigError, PolicyLoadError
-from robot.policy import CONTRACT_VERSION
-from robot.registry import (
+from swarm.environment.errors import RobotRefused
+from swarm.environment.hub.membership import Membership
+from swarm.orchestrator.config import RunConfig
+from swarm.robot import threshold
+from swarm.robot.errors import PolicyConfigError, PolicyLoadError
+from swarm.robot.policy import CONTRACT_VERSION
+from swarm.robot.registry import (
     BUILTINS,
     REGISTRY,
     PolicySpec,
@@ -41,7 +41,7 @@ def test_a_caller_registers_its_own_and_names_are_unique():
     reg.register(mine)  # the same object again: fine
     with pytest.raises(PolicyLoadError, match="registered already"):
         reg.register(dataclasses.replace(threshold.THRESHOLD, name="mine", summary="another"))
-    with pytest.raises(PolicyLoadError, match="only a robot.policy.Policy"):
+    with pytest.raises(PolicyLoadError, match="only a swarm.robot.policy.Policy"):
         reg.register("mine")
 
 
@@ -50,15 +50,15 @@ def test_unknown_names_and_bad_paths_say_what_to_do():
         REGISTRY.get("greedy")
     for path, needle in (
         ("no_such_module_xyz:POLICY", "install the package that provides it, or put it on"),
-        ("robot.threshold:NOPE", "has no attribute 'NOPE'"),
-        ("robot.threshold:response", "is a function, not a robot.policy.Policy"),
-        ("robot.threshold:", "expected package.module:Name"),
+        ("swarm.robot.threshold:NOPE", "has no attribute 'NOPE'"),
+        ("swarm.robot.threshold:response", "is a function, not a swarm.robot.policy.Policy"),
+        ("swarm.robot.threshold:", "expected package.module:Name"),
         (":THRESHOLD", "expected package.module:Name"),
     ):
         with pytest.raises(PolicyLoadError, match=None) as err:
             load_path(path)
         assert needle in str(err.value), (path, str(err.value))
-    assert load_path("robot.threshold:THRESHOLD") is threshold.THRESHOLD
+    assert load_path("swarm.robot.threshold:THRESHOLD") is threshold.THRESHOLD
 
 
 def test_a_plugin_that_raises_on_import_is_reported_not_crashed(tmp_path, monkeypatch):
@@ -193,7 +193,7 @@ def test_a_refusal_is_believed_only_once_the_robot_has_left():
 
 
 def test_feedback_from_the_environment_keeps_the_contract():
-    from environment import feedback, world
+    from swarm.environment.model import feedback, world
 
     seen = [[5.0, 0.0], [1.0, 3.0], [0.0, 0.0]]  # what each robot decided on (idle: zeros)
     ids, choice = np.array([0, 1, 2]), np.array([0, 0, -1])
@@ -204,7 +204,7 @@ def test_feedback_from_the_environment_keeps_the_contract():
 
 
 def test_a_policy_not_installed_is_analysed_but_not_simulated():
-    from orchestrator.sim import simulate
+    from swarm.orchestrator.sim import simulate
 
     data = RunConfig.of("threshold", robots=3).to_dict()
     data["policy"], data["algorithm"] = {"name": "gone:POLICY", "params": {}}, "gone:POLICY"

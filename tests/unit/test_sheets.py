@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rich.console import Console
 
-from orchestrator.cli.sheets import Column, Sheet, fit, markdown, print_sheets
+from swarm.orchestrator.cli.sheets import Column, Sheet, fit, markdown, print_sheets
 
 numbers = st.one_of(
     st.integers(-(10**9), 10**9).map(str), st.floats(-1e6, 1e6).map(lambda x: f"{x:.3f}")

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from environment.world import WorldParams
-from orchestrator.config import RunConfig
-from orchestrator.sim import simulate
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.sim import simulate
 
 
 def config(algorithm="threshold", selection="max", **kw):

@@ -15,14 +15,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from environment import oracle, streams, world
-from environment.streams import Purpose
-from environment.world import WorldParams
-from orchestrator.config import RunConfig
-from orchestrator.sim import simulate, simulate_many, task_major
-from robot import automata, threshold
-from robot.policy import Feedback, RobotKeys
-from robot.registry import PolicySpec
+from swarm.environment.model import oracle, streams, world
+from swarm.environment.model.streams import Purpose
+from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.sim import simulate, simulate_many, task_major
+from swarm.robot import automata, threshold
+from swarm.robot.policy import Feedback, RobotKeys
+from swarm.robot.registry import PolicySpec
 
 
 def reference(cfg: RunConfig, on_tick=None):
@@ -287,7 +287,7 @@ def test_the_policy_updates_are_the_textbook_formulas_bit_for_bit(sigma, seed):
 
 
 def test_a_failing_worker_process_is_reported(monkeypatch):
-    from orchestrator.sim import batch
+    from swarm.orchestrator.sim import batch
 
     step = batch.Chunk.step
 

@@ -7,11 +7,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from environment.faults import Crash, FaultModel, Partition
-from environment.timing import Timing
-from orchestrator.config import RunConfig
-from orchestrator.sim import simulate
-from orchestrator.sim.faults import BatchFaults
+from swarm.environment.model.faults import Crash, FaultModel, Partition
+from swarm.environment.model.timing import Timing
+from swarm.orchestrator.config import RunConfig
+from swarm.orchestrator.sim import simulate
+from swarm.orchestrator.sim.faults import BatchFaults
 from tests.unit.test_sim_fast import RULED, config, parallel
 
 faults = st.builds(

@@ -4,8 +4,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from environment import streams
-from environment.streams import Purpose
+from swarm.environment.model import streams
+from swarm.environment.model.streams import Purpose
 
 seeds = st.integers(min_value=0, max_value=2**63 - 1)
 

@@ -8,10 +8,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from environment import oracle, streams, world
-from environment.errors import ConfigError
-from environment.streams import Purpose
-from environment.world import WorldParams
+from swarm.environment.errors import ConfigError
+from swarm.environment.model import oracle, streams, world
+from swarm.environment.model.streams import Purpose
+from swarm.environment.model.world import WorldParams
 
 K = 4
 

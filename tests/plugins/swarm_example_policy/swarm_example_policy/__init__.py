@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robot.errors import PolicyConfigError
-from robot.policy import Feedback, Policy, RobotKeys
-from robot.selection import select
+from swarm.robot.errors import PolicyConfigError
+from swarm.robot.policy import Feedback, Policy, RobotKeys
+from swarm.robot.selection import select
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,51 @@
+"""Running another checkout of swarm (a benchmark's baseline) beside this one.
+
+Since the one import namespace, the folders ``robot/``, ``environment/`` and
+``orchestrator/`` import as ``swarm.robot``, ... only when installed; a checkout that is
+not installed gets a small namespace directory of symlinks (``<tmp>/swarm/robot`` ->
+``<root>/robot``, ...) put first on PYTHONPATH, ahead of the editable install's finder.
+A checkout from before the namespace imports its folders by their bare names from its
+root. Standard library only.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import os
+import tempfile
+
+FOLDERS = ("robot", "environment", "orchestrator")
+
+
+def namespaced(root: str) -> bool:
+    """Whether the checkout at ``root`` imports as ``swarm.*`` (its pyproject maps it)."""
+    try:
+        with open(os.path.join(root, "pyproject.toml")) as f:
+            return '"swarm.robot" = "robot"' in f.read()
+    except OSError:
+        return False
+
+
+@functools.cache
+def pythonpath(root: str) -> str:
+    """PYTHONPATH under which a fresh interpreter imports the checkout at ``root``."""
+    root = os.path.abspath(root)
+    if not namespaced(root):
+        return root
+    shim = tempfile.mkdtemp(prefix="swarm-tree-")
+    os.mkdir(os.path.join(shim, "swarm"))
+    for folder in FOLDERS:
+        os.symlink(os.path.join(root, folder), os.path.join(shim, "swarm", folder))
+    return os.pathsep.join((shim, root))
+
+
+def import_from(root: str, new: str, old: str):
+    """Module ``new`` (its swarm.* name) of the checkout at ``root``, or ``old`` (its name
+    before the namespace) in a checkout from before it."""
+    return importlib.import_module(new if namespaced(root) else old)
+
+
+def cli_module(root: str) -> str:
+    """The module that is the `swarm` command in the checkout at ``root``."""
+    return "swarm.orchestrator.cli" if namespaced(root) else "orchestrator.cli"

@@ -1,0 +1,43 @@
+"""The environment's Zenoh entities that belong to the session, not to one run.
+
+A standing swarm (``swarm up --runs R``) runs several runs through the same
+robot processes: each run has its own :class:`swarm.environment.hub.node.EnvironmentNode`
+and its own log, but the hub keeps one inbox, one alarm, one liveliness
+subscriber and its own tokens for all of them, so that the robots never see the
+environment go between two runs.
+"""
+
+from __future__ import annotations
+
+import zenoh
+
+from swarm.environment.bus import session as bus
+from swarm.environment.bus.alarm import Alarm
+from swarm.environment.bus.liveliness import Tokens
+from swarm.environment.wire import protocol as wire
+
+
+class HubEntities:
+    def __init__(self, session, run_id: str) -> None:
+        self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
+        self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
+        self.alarm = Alarm(session, self.wake_key)
+        self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
+        self.version_token = session.liveliness().declare_token(wire.version_key(run_id))
+        self.tokens = Tokens(session, run_id, self.alarm.poke)
+        self.pub_world = bus.declare_hub_publisher(session, wire.topic_key(run_id, "world"))
+        self.obs_pubs: dict[int, zenoh.Publisher] = {}
+        self.alive: set[int] = set()  # robots whose liveliness token is alive, across runs
+
+    def close(self) -> None:
+        bus.close_all(
+            (
+                self.alarm,
+                self.inbox,
+                self.tokens,
+                self.token,
+                self.version_token,
+                self.pub_world,
+                *self.obs_pubs.values(),
+            )
+        )

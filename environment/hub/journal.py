@@ -1,0 +1,92 @@
+"""The environment's journal: log records queued during a tick, written while robots decide.
+
+Writing a record (JSON, MCAP) costs more than making it; the environment makes
+them as things happen and writes them right after sending the next tick's
+observations, off the path between the last choice and the next observation.
+Faults are also published on ``swarm/<run>/fault`` for watchers.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+from swarm.environment.bus import session as bus
+from swarm.environment.log import records
+from swarm.environment.log.digest import SUMMARY
+from swarm.environment.log.recorder import Recorder
+from swarm.environment.wire import protocol as wire
+
+STATUS_EVERY_S = 0.125  # watchers draw from the status alone, not every /world
+
+
+class Journal:
+    def __init__(self, session, run_id: str, recorder: Recorder, state_name: str, n_tasks: int):
+        self.recorder, self.state_name, self.n_tasks = recorder, state_name, n_tasks
+        # to watchers: never blocks the hub on a watcher's dead link (the log is the record)
+        self.pub_fault = bus.declare_hub_publisher(session, wire.topic_key(run_id, "fault"))
+        self.pub_status = bus.declare_hub_publisher(session, wire.topic_key(run_id, "status"))
+        self._status_at = 0.0
+        self._queued: list[tuple[str, dict, int]] = []
+        self._topics: dict[int, tuple[str, str, str]] = {}  # robot -> its obs, state, choice
+        self._faults = False  # a fault record is queued
+
+    def record(self, topic: str, body: dict) -> None:
+        self._queued.append((topic, body, time.time_ns()))
+        if topic == records.FAULT:
+            self._faults = True  # flush publishes it to watchers too
+
+    def fault(self, tick: int, kind: str, robot: int | None = None, detail: dict | None = None):
+        self.record(records.FAULT, records.fault(tick, kind, robot, detail))
+
+    def decision(self, robot: int, tick: int, task: int, state, sent, **flags) -> None:
+        """A robot's decision for ``tick``: the observation it answered (``sent``, if still
+        known), the state it decided with (if well formed) and its choice with ``flags``."""
+        topics = self._topics.get(robot)
+        if topics is None:
+            topics = self._topics[robot] = tuple(
+                records.robot_topic(robot, kind) for kind in ("obs", "state", "choice")
+            )
+        now, queued = time.time_ns(), self._queued
+        if sent is not None:
+            row, (fb_tick, credited, reward, performed) = sent
+            fb = {"performed": performed, "credited": credited, "reward": reward}
+            queued.append((topics[0], records.obs(tick, row, feedback_tick=fb_tick, **fb), now))
+        if isinstance(state, list) and len(state) == self.n_tasks:
+            queued.append((topics[1], records.state(tick, self.state_name, state), now))
+        queued.append((topics[2], records.choice(tick, task, **flags), now))
+
+    def flush(self) -> None:
+        if not self._queued:
+            return
+        self.recorder.write_many(self._queued)
+        if self._faults:
+            for topic, body, _ in self._queued:
+                if topic == records.FAULT:
+                    self.pub_fault.put(json.dumps(body))
+            self._faults = False
+        self._queued.clear()
+
+    def seal(self, summary: dict, signer=None) -> None:
+        """Write everything queued, then ``summary`` with the digest of the whole log before
+        it, signed with ``signer``'s key (swarm.environment.security.pki) in a secure run."""
+        self.flush()
+        digest = self.recorder.digest()
+        summary["digest"] = digest
+        if signer is not None:
+            from swarm.environment.security import pki
+
+            summary["signature"] = pki.sign(bytes.fromhex(digest["sha256"]), signer)
+        self.recorder.write(SUMMARY, summary, log_time_ns=time.time_ns())
+
+    def status_due(self) -> bool:
+        return time.monotonic() - self._status_at >= STATUS_EVERY_S
+
+    def status(self, body: dict) -> None:
+        """Publish the run's status for watchers (about 8 a second; see status_due)."""
+        self._status_at = time.monotonic()
+        self.pub_status.put(json.dumps(body))
+
+    def close(self) -> None:
+        self.flush()
+        bus.close_all((self.pub_fault, self.pub_status))
