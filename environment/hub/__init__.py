@@ -1,11 +1,10 @@
-"""The hub: the environment process that owns the true loads, composed of small parts (the
-tick loop, the intake, membership, fault duties, journal, checkpoints, a standing swarm).
+"""The hub: the environment process that owns the true loads, a tick loop (node) composed
+of small parts: intake, roster, fault duties, the ledger (pure), outbox, journal, checkpoints.
 
 Imports every other room of the environment; nothing outside the orchestrator imports it.
 """
 
 __all__ = [
-    "admission",
     "checkpoint",
     "counters",
     "emulation",
@@ -13,9 +12,12 @@ __all__ = [
     "fault_duties",
     "intake",
     "journal",
+    "ledger",
     "membership",
     "node",
+    "outbox",
     "process",
     "rejections",
+    "roster",
     "standing",
 ]

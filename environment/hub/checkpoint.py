@@ -33,107 +33,31 @@ Pure: no Zenoh, no clock (the caller says when).
 
 from __future__ import annotations
 
-import numpy as np
-
 from swarm.environment.log import segments
-from swarm.environment.model import feedback as fb_
-from swarm.environment.model.commitments import Commitment
 
 TOPIC = segments.CHECKPOINT
 EVERY_S = 0.5  # flushed with the record: at least every second is the contract
 
 
-def snapshot(node) -> dict:
-    """The checkpoint of ``node`` (an EnvironmentNode) after the close of its tick."""
-    m = node.membership
-    sent = {}
-    for robot in m.members:
-        got = node.sent.get(node.tick, robot)
-        if got is not None:
-            sent[str(robot)] = got[0]
-    commits = node.commits
-    lagged = {}  # the sent (row, feedback) of the ticks whose observation is still to go
-    for t in range(node.tick - node.timing.obs_lag + 1, node.tick + 1):
-        got = {r: node.sent.get(t, r) for r in range(node.expected)}
-        lagged[str(t)] = {str(r): [v[0], list(v[1])] for r, v in got.items() if v is not None}
+def snapshot(tick: int, ledger, counters, membership, faults) -> dict:
+    """The checkpoint after the close of ``tick``: the merge of each part's ``state()``
+    (the hub's books, counters, membership, fault duties)."""
     return {
-        "tick": node.tick,
-        "loads": node.loads.tolist(),
-        "counters": node.counters.totals(),
-        "per_robot": {str(r): dict(c) for r, c in node.counters.per_robot.items()},
-        "feedback": {str(r): list(fb) for r, fb in node.feedback.items()},
-        "sent": sent,
-        "states": {str(r): {"tick": t, "state": s} for r, (t, s) in node.acked.items()},
-        "members": sorted(m.members),
-        "commitments": {
-            "current": {str(r): [x.task, x.seen, x.row] for r, x in commits.current.items()},
-            "newest": {str(r): t for r, t in commits.newest.items()},
-            "pending": {
-                str(t): {str(r): [x.task, x.seen, x.row] for r, x in due.items()}
-                for t, due in commits.pending.items()
-            },
-        },
-        "lagged": lagged,
-        "crashed": {str(i): list(v) for i, v in node.crashed.items()},
-        "returning": sorted(m.returning),
-        "joined": {
-            str(r): {k: v for k, v in i.items() if k != "nonce"} for r, i in m.joined.items()
-        },
-        "timeline": {str(r): events for r, events in m.timeline.items()},
-        "killed": sorted(m.killed),
+        "tick": tick,
+        **ledger.state(tick, membership.members),
+        **counters.state(),
+        **membership.state(),
+        **faults.state(),
     }
 
 
-def restore(node, ckpt: dict) -> list[int]:
-    """Put ``node`` where the checkpoint left its run; returns the members to wait for."""
-    node.tick = int(ckpt["tick"])
-    node.loads = np.asarray(ckpt["loads"], dtype=np.int64)
-    for name, value in ckpt["counters"].items():
-        if hasattr(node.counters, name) and name != "per_robot":
-            setattr(node.counters, name, int(value))
-    for robot, counts in ckpt["per_robot"].items():
-        node.counters.per_robot[int(robot)].update({k: int(v) for k, v in counts.items()})
-    node.feedback = {int(r): tuple(int(x) for x in fb) for r, fb in ckpt["feedback"].items()}
-    node.sent.open(node.tick)
-    for robot, row in ckpt["sent"].items():
-        fb = node.feedback.get(int(robot), fb_.NONE)
-        node.sent.put(node.tick, int(robot), [float(x) for x in row], fb)
-    for t, rows in ckpt.get("lagged", {}).items():  # with an observation lag
-        node.sent.open(int(t))
-        for robot, (row, fb) in rows.items():
-            node.sent.put(int(t), int(robot), [float(x) for x in row], tuple(int(x) for x in fb))
-    commits = ckpt.get("commitments", {})
-
-    def commitment(v):
-        return Commitment(int(v[0]), int(v[1]), [float(x) for x in v[2]])
-
-    node.commits.current = {int(r): commitment(v) for r, v in commits.get("current", {}).items()}
-    node.commits.newest = {int(r): int(t) for r, t in commits.get("newest", {}).items()}
-    node.commits.pending = {
-        int(t): {int(r): commitment(v) for r, v in due.items()}
-        for t, due in commits.get("pending", {}).items()
-    }
-    node.crashed = {int(i): [int(r) for r in v] for i, v in ckpt.get("crashed", {}).items()}
-    for t in range(node.tick + 1):  # the link chains (bursts) where they were at that tick
-        node.injection.open(t)
-    node.acked = {int(r): (int(v["tick"]), list(v["state"])) for r, v in ckpt["states"].items()}
-    m = node.membership
-    m.killed = {int(r) for r in ckpt["killed"]}
-    m.returning = {int(r) for r in ckpt.get("returning", [])}
-    m.timeline = {int(r): list(events) for r, events in ckpt["timeline"].items()}
-    # who joined stays known (the 'robots' metadata); their nonces were never logged, so a
-    # robot comes back with a hello like any other
-    m.joined = {int(r): {**info, "nonce": -1} for r, info in ckpt["joined"].items()}
-    return [int(r) for r in ckpt["members"]]
-
-
-def restore_for(node, robot: int) -> dict | None:
-    """What a robot admitted after a resume is given back in its welcome: the tick and
-    state of its last acknowledged choice (None if it has none)."""
-    acked = node.acked.get(robot) if node.resumed else None
-    if acked is None:
-        return None
-    return {"tick": acked[0], "state": acked[1]}
+def restore(ckpt: dict, ledger, counters, membership, faults) -> tuple[int, list[int]]:
+    """Each part back where the checkpoint left the run; (its tick, the members to wait for)."""
+    tick = int(ckpt["tick"])
+    ledger.restore(tick, ckpt)
+    counters.restore(ckpt)
+    faults.restore(tick, ckpt)
+    return tick, membership.restore(ckpt)
 
 
 def validate(ckpt: object, n_tasks: int, n_robots: int) -> dict:

@@ -33,3 +33,15 @@ class Counters:
 
     def totals(self) -> dict:
         return {k: v for k, v in vars(self).items() if k != "per_robot"}
+
+    def state(self) -> dict:
+        """For a checkpoint: the totals, and per robot."""
+        per_robot = {str(r): dict(c) for r, c in self.per_robot.items()}
+        return {"counters": self.totals(), "per_robot": per_robot}
+
+    def restore(self, ckpt: dict) -> None:
+        for name, value in ckpt["counters"].items():
+            if hasattr(self, name) and name != "per_robot":
+                setattr(self, name, int(value))
+        for robot, counts in ckpt["per_robot"].items():
+            self.per_robot[int(robot)].update({k: int(v) for k, v in counts.items()})

@@ -1,91 +1,112 @@
-"""The environment's fault duties, tick by tick: crashes, restarts, and what each link loses.
+"""The hub's fault duties, tick by tick: crashes, restarts, and what each link loses.
 
-Mixed into :class:`swarm.environment.hub.node.EnvironmentNode`, whose state it uses (the
-membership, the journal, the counters, the open tick's tally). The schedule's
-draws are :mod:`swarm.environment.model.injection`'s, the simulator's too, so a lockstep run
-with faults is the simulated one: a robot cut off or whose observation is lost is
-sent nothing that tick; a choice lost on its way counts for nothing; the robots a
-crash ``K@T+D`` killed are admitted again at tick T + D (in lockstep the tick
-waits for them), fresh or with the state they kept.
+The schedule's draws are :mod:`swarm.environment.model.injection`'s, the simulator's
+too, so a lockstep run with faults is the simulated one: a robot cut off or whose
+observation is lost is sent nothing that tick; a choice lost on its way counts for
+nothing; the robots a crash ``K@T+D`` killed are admitted again at tick T + D (in
+lockstep the tick waits for them), fresh or with the state they kept. Its collaborators
+are given (membership, roster, outbox, counters, journal); it returns what changed.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
-from swarm.environment.bus import session as bus
+from swarm.environment.hub.counters import Counters
+from swarm.environment.hub.journal import Journal
+from swarm.environment.hub.membership import Membership
+from swarm.environment.hub.outbox import Outbox
+from swarm.environment.hub.roster import Roster
 from swarm.environment.model.faults import crash_victims
-from swarm.environment.model.feedback import NONE
+from swarm.environment.model.feedback import NONE, SentObservations
+from swarm.environment.model.injection import Injection
+from swarm.environment.model.timing import Timing
 from swarm.environment.wire import protocol as wire
 
 RESTART_WAIT_S = 0.005
 
 
 class FaultDuties:
-    def _crash_and_restart(self, tick: int) -> None:
-        """At the start of ``tick``: the restarts due, then the crashes (among the living)."""
+    def __init__(
+        self,
+        injection: Injection,
+        seed: int,
+        timing: Timing,
+        membership: Membership,
+        roster: Roster,
+        outbox: Outbox,
+        counters: Counters,
+        journal: Journal,
+    ) -> None:
+        self.injection, self.seed, self.timing = injection, seed, timing
+        self.membership, self.roster, self.outbox = membership, roster, outbox
+        self.counters, self.journal = counters, journal
+        self.crashed: dict[int, list[int]] = {}  # crash index -> its victims, until they return
+        self.lost_choices: set[tuple[int, int]] = set()  # (robot, tick) logged lost
+
+    def crash_and_restart(
+        self, tick: int, lockstep: bool, wait_s: float, pump: Callable[[], None]
+    ) -> list[int]:
+        """At the start of ``tick``: the restarts due, then the crashes (among the living);
+        returns the robots crashed. In lockstep, waits (``pump``-ing the inbox, at most
+        ``wait_s``) for the restarted robots to say hello: the tick is the simulator's."""
         crashes = self.injection.model.crashes
         for index, crash in enumerate(crashes):
             if crash.restart_tick == tick:
-                self._restart(tick, self.crashed.pop(index, []))
+                self._restart(tick, self.crashed.pop(index, []), lockstep, wait_s, pump)
+        gone = []
         for index, crash in enumerate(crashes):
             if crash.tick != tick:
                 continue
-            alive = list(self.membership.members)
-            victims = crash_victims(self.seed, tick, crash.count, alive)
+            victims = crash_victims(self.seed, tick, crash.count, list(self.membership.members))
             back = crash.restart_after or 0
             for robot in victims:
-                self._send(robot, "kill", wire.Kill(robot, tick, back))
+                self.outbox.send(robot, "kill", wire.Kill(robot, tick, back))
                 self.membership.kill(robot, returning=back > 0)
-                self._remove(robot)
                 self.counters.count("crashes", robot)
-                self._fault("crash", robot, injected=True, restart_tick=crash.restart_tick)
+                detail = {"injected": True, "restart_tick": crash.restart_tick}
+                self.journal.fault(tick, "crash", robot, detail)
+            gone += victims
             if back:
                 self.crashed[index] = victims
+        self.lost_choices = {k for k in self.lost_choices if k[1] >= tick - 1}
+        return gone
 
-    def _restart(self, tick: int, robots: list[int]) -> None:
-        """Admit the new processes of ``robots`` again; in lockstep, wait for them to say hello
-        (up to the join timeout), so the tick is the one the simulator steps."""
-        deadline = time.monotonic() + self.emu.join_timeout_s
+    def _restart(self, tick: int, robots: list[int], lockstep: bool, wait_s: float, pump) -> None:
+        deadline = time.monotonic() + wait_s
         for robot in robots:
             waiting = self.membership.revive(robot)
             if waiting is not None:
-                self._welcome_back(robot, *waiting)
-        while self.emu.lockstep and not all(r in self.membership for r in robots):
+                self.roster.welcome_back(robot, *waiting, tick)
+        while lockstep and not all(r in self.membership for r in robots):
             if time.monotonic() > deadline:
                 missing = sorted(r for r in robots if r not in self.membership)
                 raise TimeoutError(
                     f"robots {missing} did not come back from their crash at tick {tick} "
-                    f"within {self.emu.join_timeout_s:g} s: is their launcher still running?"
+                    f"within {wait_s:g} s: is their launcher still running?"
                 )
-            for sample in self.inbox.take_queued([]):
-                self._handle(sample)
-            self._poll_liveliness()
+            pump()
             time.sleep(RESTART_WAIT_S)
 
-    def _welcome_back(self, robot: int, nonce: int, info: dict) -> None:
-        self.membership.members[robot]["admitted_tick"] = self.tick  # a member from now on
-        self.counters.count("restarts", robot)
-        restart = self.injection.model.restart
-        self._fault("restart", robot, restart=restart, pid=info.get("pid"), host=info.get("host"))
-        self._send(robot, "welcome", wire.Welcome(robot, self.tick, nonce, self._robot_config()))
-
-    def _observe_all(self, tick: int, ids: np.ndarray, stimulus: np.ndarray) -> set[int]:
+    def send_observations(
+        self, tick: int, ids: np.ndarray, stimulus: np.ndarray, sent: SentObservations, feedback
+    ) -> set[int]:
         """Send each member the observation of tick - obs_lag (with the feedback it carried
         then) unless it is cut off or the message is lost; returns the robots sent one (in
         lockstep, those the tick waits for). ``stimulus``: this tick's, of every robot."""
         cut, lost = self.injection.open(tick)
         for what, index, robots in self.injection.partition_news(tick):
-            self._fault(f"partition_{what}", None, partition=index, robots=robots)
+            self.journal.fault(tick, f"partition_{what}", None, {"partition": index, "robots": robots})  # fmt: skip
         seen = tick - self.timing.obs_lag
-        sent = set()
-        members, rows, feedback = ids.tolist(), stimulus.tolist(), self.feedback
-        self.sent.put_many(tick, ((r, rows[r], feedback.get(r, NONE)) for r in members))
+        out = set()
+        members, rows = ids.tolist(), stimulus.tolist()
+        sent.put_many(tick, ((r, rows[r], feedback.get(r, NONE)) for r in members))
         cut, lost = cut.tolist(), lost.tolist()  # (numpy scalars cost more to read one by one)
         for robot in members:
-            then = self.sent.get(seen, robot) if seen >= 0 else None
+            then = sent.get(seen, robot) if seen >= 0 else None
             if then is None:  # nothing to see yet (the first ticks of a lag), or not a member then
                 continue
             row, fb = then
@@ -96,35 +117,38 @@ class FaultDuties:
                 continue
             if lost[robot]:
                 self.counters.count("lost_obs", robot)
-                self._fault("loss", robot, message="obs", decided_tick=tick)
+                self.journal.fault(tick, "loss", robot, {"message": "obs", "decided_tick": tick})
                 continue
-            pub = self.obs_pubs.get(robot)
-            if pub is None:
-                pub = self.obs_pubs[robot] = bus.declare_hub_publisher(
-                    self.session, wire.to_robot_key(self.run_id, robot, "obs")
-                )
             payload = wire.Obs.pack(seen, robot, row, fb)
-            pub.put(payload)
+            self.outbox.observation(robot, payload)
             self.counters.obs_sent += 1
             if self.injection.duplicate_obs(robot, tick):
-                pub.put(payload)
+                self.outbox.observation(robot, payload)
                 self.counters.count("duplicates", robot)
-                self._fault("duplicate", robot, message="obs", decided_tick=tick)
-            sent.add(robot)
-        return sent
+                self.journal.fault(tick, "duplicate", robot, {"message": "obs", "decided_tick": tick})  # fmt: skip
+            out.add(robot)
+        return out
 
-    def _choice_lost(self, robot: int, msg: wire.Choice) -> bool:
-        """A choice that arrived but was lost on its way (or sent while cut off): logged and
-        counted as lost, and the tick no longer waits for it."""
-        sent_at = msg.tick + self.timing.obs_lag  # it answered the observation sent then
-        if not (self.injection.choice_lost(robot, sent_at) or self.injection.cut[robot]):
+    def choice_lost(self, robot: int, decided_tick: int) -> bool:
+        """Whether a choice that arrived was lost on its way (or sent while cut off)."""
+        sent_at = decided_tick + self.timing.obs_lag  # it answered the observation sent then
+        return bool(self.injection.choice_lost(robot, sent_at) or self.injection.cut[robot])
+
+    def first_loss(self, robot: int, decided_tick: int, tick: int) -> bool:
+        """Count and log a lost choice once (its injected duplicate is lost as well); False
+        for that duplicate."""
+        if (robot, decided_tick) in self.lost_choices:
             return False
-        if msg.tick == self.tick - self.timing.obs_lag:  # its answer to this tick's obs
-            self.commits.expected.discard(robot)  # (not a late copy of an older one)
-        if (robot, msg.tick) in self.lost_choices:  # its injected duplicate: lost as well
-            return True
-        self.lost_choices.add((robot, msg.tick))
+        self.lost_choices.add((robot, decided_tick))
         self.counters.count("lost_choices", robot)
-        self._fault("loss", robot, message="choice", decided_tick=msg.tick)
-        self._log_decision(robot, msg.tick, msg.task, msg.state, in_time=False, lost=True)
+        self.journal.fault(tick, "loss", robot, {"message": "choice", "decided_tick": decided_tick})
         return True
+
+    def state(self) -> dict:
+        """For a checkpoint: the crashes' victims still out."""
+        return {"crashed": {str(i): list(v) for i, v in self.crashed.items()}}
+
+    def restore(self, tick: int, ckpt: dict) -> None:
+        self.crashed = {int(i): [int(r) for r in v] for i, v in ckpt.get("crashed", {}).items()}
+        for t in range(tick + 1):  # the link chains (bursts) where they were at that tick
+            self.injection.open(t)

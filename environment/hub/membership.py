@@ -154,6 +154,38 @@ class Membership:
         self.timeline.setdefault(robot, []).append({"event": "restart", "tick": tick, **event})
         return waiting
 
+    def readmit(self, robot: int, tick: int) -> None:
+        """A revived robot's new process is a member with feedback of its own from ``tick``."""
+        self.members[robot]["admitted_tick"] = tick
+
+    def never_back(self, robot: int, tick: int, reason: str) -> None:
+        """A member of a resumed run's checkpoint that did not come back: it left."""
+        self.timeline.setdefault(robot, []).append(
+            {"event": "leave", "tick": tick, "reason": reason}
+        )
+
+    def state(self) -> dict:
+        """For a checkpoint (swarm.environment.hub.checkpoint): who is in, who joined when."""
+        return {
+            "members": sorted(self.members),
+            "returning": sorted(self.returning),
+            "joined": {
+                str(r): {k: v for k, v in i.items() if k != "nonce"} for r, i in self.joined.items()
+            },
+            "timeline": {str(r): events for r, events in self.timeline.items()},
+            "killed": sorted(self.killed),
+        }
+
+    def restore(self, ckpt: dict) -> list[int]:
+        """Back to a checkpoint's membership; returns its members (to wait for)."""
+        self.killed = {int(r) for r in ckpt["killed"]}
+        self.returning = {int(r) for r in ckpt.get("returning", [])}
+        self.timeline = {int(r): list(events) for r, events in ckpt["timeline"].items()}
+        # who joined stays known (the 'robots' metadata); their nonces were never logged, so
+        # a robot comes back with a hello like any other
+        self.joined = {int(r): {**info, "nonce": -1} for r, info in ckpt["joined"].items()}
+        return [int(r) for r in ckpt["members"]]
+
     def refuse(self, robot: int, detail: dict) -> str:
         """``robot`` says it cannot run the run's policy (and leaves); returns its reason."""
         why = str(detail.get("error", "no reason given"))[:500]

@@ -34,12 +34,12 @@ def hand_over(node, reason: str, timeout_s: float) -> list:
             "logs; make the rest with a fresh 'swarm up')"
         )
     for robot in members:
-        node._send(robot, "control", wire.Control(robot, "reset", reason))
+        node.outbox.send(robot, "control", wire.Control(robot, "reset", reason))
     hellos: dict[int, object] = {}
     deadline = time.monotonic() + timeout_s
-    node.alarm.set(deadline)
+    node.entities.alarm.set(deadline)
     while missing := [r for r in members if r not in hellos]:
-        for robot, alive in node.tokens.poll():
+        for robot, alive in node.entities.tokens.poll():
             node.membership.token(robot, alive)
             if not alive and robot in missing:
                 raise StandingSwarmError(
@@ -51,7 +51,7 @@ def hand_over(node, reason: str, timeout_s: float) -> list:
                 f"robots {format_ids(missing)} did not acknowledge the reset within "
                 f"{timeout_s:g} s; the runs already made are complete in their logs"
             )
-        for sample in bus.drain(node.inbox, None):  # woken by a message or by the alarm
+        for sample in bus.drain(node.entities.inbox, None):  # woken by a message or by the alarm
             try:
                 robot, kind = wire.parse_robot_key(str(sample.key_expr))
             except wire.ProtocolError:

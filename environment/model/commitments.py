@@ -71,6 +71,14 @@ class Commitments:
             staleness[robot] = tick - c.seen
         return working, fresh, staleness
 
+    def await_answers(self, robots: set[int]) -> None:
+        """Lockstep: the tick waits for these robots' answers to its observation."""
+        self.expected = set(robots)
+
+    def unanswered(self, robot: int) -> None:
+        """``robot``'s answer to the tick's observation will not come (it was lost)."""
+        self.expected.discard(robot)
+
     def forget(self, robot: int) -> None:
         """A robot left or crashed: no commitment, nothing pending, nothing awaited."""
         self.current.pop(robot, None)

@@ -93,8 +93,8 @@ samples = st.tuples(keys, payloads) | _on_its_key(f"swarm/{RUN}/robot")
 def test_the_environment_handlers_never_raise(hub, messages):
     node, _ = hub
     for key, payload in messages:
-        node._handle(Sample(key, payload))
-    node._flush_log()
+        node.handle(Sample(key, payload))
+    node.flush_log()
     assert set(node.membership.members) <= {0, 1}  # only token holders of the run's ids
     assert all(m["nonce"] == NONCE for m in node.membership.members.values())
     assert all(0 <= r < 4 for r in node.counters.per_robot)  # strangers share one bucket
