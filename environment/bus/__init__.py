@@ -1,7 +1,7 @@
 """The bus: Zenoh configs, sessions and publishers (session), subscribers drained by the
-caller's loop (fifo), wakes (alarm), and who is alive (liveliness).
+caller's loop (fifo), wakes (alarm), who is alive (liveliness), closing what one declared (owner).
 
 Imports zenoh, the wire and security (certificate paths); robot processes import it too.
 """
 
-__all__ = ["alarm", "fifo", "liveliness", "session"]
+__all__ = ["alarm", "fifo", "liveliness", "owner", "session"]

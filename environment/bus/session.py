@@ -17,7 +17,6 @@ Conventions it enforces (from the project's Zenoh field notes):
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
@@ -31,6 +30,7 @@ from typing import TYPE_CHECKING
 import zenoh
 
 from swarm.environment.bus.fifo import FifoSubscriber, drain
+from swarm.environment.bus.owner import close_quietly
 from swarm.environment.errors import BusError
 
 __all__ = [
@@ -396,5 +396,4 @@ def _endpoints_of(config: zenoh.Config, role: str, mode: str) -> str:
 def close_all(entities) -> None:
     """Undeclare (or close) each Zenoh entity or object with ``close``; errors do not stop the rest."""
     for entity in entities:
-        with contextlib.suppress(Exception):  # closing anyway; the session's close does the rest
-            (entity.close if hasattr(entity, "close") else entity.undeclare)()
+        close_quietly(entity)

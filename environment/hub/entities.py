@@ -14,30 +14,28 @@ import zenoh
 from swarm.environment.bus import session as bus
 from swarm.environment.bus.alarm import Alarm
 from swarm.environment.bus.liveliness import Tokens
+from swarm.environment.bus.owner import Owner
 from swarm.environment.wire import protocol as wire
 
 
 class HubEntities:
     def __init__(self, session, run_id: str) -> None:
-        self.inbox = bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
+        self._owner = owner = Owner()
+        self.obs_pubs: dict[int, zenoh.Publisher] = owner.own_all({})  # the outbox fills it
+        self.pub_world = owner.own(
+            bus.declare_hub_publisher(session, wire.topic_key(run_id, "world"))
+        )
+        self.inbox = owner.own(
+            bus.declare_fifo_subscriber(session, f"{wire.PREFIX}/{run_id}/robot/**")
+        )
         self.wake_key = f"{wire.PREFIX}/{run_id}/robot/env/wake"
-        self.alarm = Alarm(session, self.wake_key)
-        self.token = session.liveliness().declare_token(wire.alive_key(run_id, "env"))
-        self.version_token = session.liveliness().declare_token(wire.version_key(run_id))
-        self.tokens = Tokens(session, run_id, self.alarm.poke)
-        self.pub_world = bus.declare_hub_publisher(session, wire.topic_key(run_id, "world"))
-        self.obs_pubs: dict[int, zenoh.Publisher] = {}
+        liveliness = session.liveliness()
+        self.version_token = owner.own(liveliness.declare_token(wire.version_key(run_id)))
+        self.token = owner.own(liveliness.declare_token(wire.alive_key(run_id, "env")))
+        self.alarm = owner.own(Alarm(session, self.wake_key))
+        self.tokens = owner.own(Tokens(session, run_id, self.alarm.poke))
         self.alive: set[int] = set()  # robots whose liveliness token is alive, across runs
 
     def close(self) -> None:
-        bus.close_all(
-            (
-                self.alarm,
-                self.inbox,
-                self.tokens,
-                self.token,
-                self.version_token,
-                self.pub_world,
-                *self.obs_pubs.values(),
-            )
-        )
+        """Everything, the last declared first (the liveliness news and the alarm stop)."""
+        self._owner.close()

@@ -12,6 +12,7 @@ import json
 import time
 
 from swarm.environment.bus import session as bus
+from swarm.environment.bus.owner import Owner
 from swarm.environment.log import records
 from swarm.environment.log.digest import SUMMARY
 from swarm.environment.log.recorder import Recorder
@@ -24,8 +25,9 @@ class Journal:
     def __init__(self, session, run_id: str, recorder: Recorder, state_name: str, n_tasks: int):
         self.recorder, self.state_name, self.n_tasks = recorder, state_name, n_tasks
         # to watchers: never blocks the hub on a watcher's dead link (the log is the record)
-        self.pub_fault = bus.declare_hub_publisher(session, wire.topic_key(run_id, "fault"))
-        self.pub_status = bus.declare_hub_publisher(session, wire.topic_key(run_id, "status"))
+        self._owner = owner = Owner()
+        self.pub_fault = owner.own(bus.declare_hub_publisher(session, wire.topic_key(run_id, "fault")))  # fmt: skip
+        self.pub_status = owner.own(bus.declare_hub_publisher(session, wire.topic_key(run_id, "status")))  # fmt: skip
         self._status_at = 0.0
         self._queued: list[tuple[str, dict, int]] = []
         self._topics: dict[int, tuple[str, str, str]] = {}  # robot -> its obs, state, choice
@@ -89,4 +91,4 @@ class Journal:
 
     def close(self) -> None:
         self.flush()
-        bus.close_all((self.pub_fault, self.pub_status))
+        self._owner.close()

@@ -343,7 +343,13 @@ class EnvironmentNode:
             self.handle(sample)
         self.roster.unlinger()
 
+    def __enter__(self) -> EnvironmentNode:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
-        bus.close_all((self.journal,))
+        self.journal.close()
         if self.owns_entities:
             self.entities.close()

@@ -11,6 +11,7 @@ run the policy, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import json
 import os
@@ -91,23 +92,24 @@ def main_loop(
         clients=int(config["robots"]),  # session limits for them all (docs/lan.md)
     )
     bus.size_rx_runtime(int(config["robots"]))  # before the first session: docs/lan.md
-    session = bus.open_session(hub)
     runs = [{"config": config, "metadata": metadata, "log": log_path}, *then]
-    entities = HubEntities(session, run_id)
     hellos: list = []
-    try:
+    with contextlib.ExitStack() as owner:  # the session, then its entities, closed in reverse
+        session = bus.open_session(hub)
+        owner.callback(session.close)
+        entities = HubEntities(session, run_id)
+        owner.callback(entities.close)
         for k, run in enumerate(runs):
             last = k == len(runs) - 1
-            with Recorder(run["log"], metadata=run["metadata"]) as recorder:
-                node = EnvironmentNode(
+            with (
+                Recorder(run["log"], metadata=run["metadata"]) as recorder,
+                EnvironmentNode(
                     session, run_id, run["config"], emu, recorder, signer=tls,
                     resume=resume if k == 0 else None, entities=entities,
-                )  # fmt: skip
-                try:
-                    node.take(hellos)
-                    summary = node.run(then="stop" if last else "reset")
-                finally:
-                    node.close()
+                ) as node,
+            ):  # fmt: skip
+                node.take(hellos)
+                summary = node.run(then="stop" if last else "reset")
             if on_summary is not None:
                 on_summary(summary)
             if last or summary.get("interrupted"):
@@ -115,9 +117,6 @@ def main_loop(
             seed = runs[k + 1]["config"]["seed"]
             hellos = hand_over(node, f"run {k + 2} of {len(runs)}, seed {seed}", RESET_TIMEOUT_S)
         return summary
-    finally:
-        entities.close()
-        session.close()
 
 
 def print_summary(summary: dict) -> None:
