@@ -254,6 +254,8 @@ class RobotNode:
                 self._receive_obs(msg)
         elif isinstance(msg, wire.Kill):
             if msg.restart_after > 0:  # a crash to come back from: its launcher restarts it
+                if self.kept is not None:
+                    self.kept.persist()  # for its successor (--restart keep)
                 os._exit(CRASHED_TO_RESTART)  # still no goodbye, no cleanup
             os.kill(os.getpid(), signal.SIGKILL)  # an injected crash: no goodbye, no cleanup
         elif isinstance(msg, wire.Control) and msg.command in ("stop", "abort"):

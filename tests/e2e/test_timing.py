@@ -110,3 +110,23 @@ def test_a_round_trip_of_several_ticks_still_clears(swarm, tmp_path):
     assert min(hist) >= 1 and sum(hist.values()) == sum(sum(w["robots_on"]) for w in log["/world"])
     assert sum(w["persisted"] for w in log["/world"]) > 0  # worked on while the next was in flight
     assert not swarm.leftovers()
+
+
+def _decision_ages(path) -> list[int]:
+    """``counted_tick - tick`` of every counted choice of a run log."""
+    choices = [c for topic, cs in read_log(path).items() if topic.endswith("/choice") for c in cs]
+    counted = (c for c in choices if not (c.get("dropped") or c.get("lost")))
+    return [c["counted_tick"] - c["tick"] for c in counted if c.get("counted_tick") is not None]
+
+
+def test_robots_kept_for_a_restart_decide_as_fresh_as_any(swarm, tmp_path):
+    """--restart keep costs a robot nothing on its tick: asynchronous, 30 robots, a crash
+    schedule, its decisions are as fresh as a run's without one (it wrote a file every
+    tick, and every robot fell tens to hundreds of ticks behind its observations)."""
+    loads = ",".join(["100000"] * 4)  # nothing clears: every robot decides every tick
+    common = ("--robots", "30", "--tick-ms", "20", "--max-ticks", "300", "--loads", loads)
+    summary = swarm.up_json(*common, "--crash", "3@100+50", "--restart", "keep", "--run-id", "kept")
+    assert summary["restarts"] == 3
+    ages = _decision_ages(tmp_path / "logs" / "kept.mcap")
+    assert len(ages) > 0.9 * 30 * 300
+    assert np.percentile(ages, 95) <= 2, np.percentile(ages, [50, 95, 100])
