@@ -1,5 +1,6 @@
 """The hub: the environment process that owns the true loads, a tick loop (node) composed
-of small parts: intake, roster, fault duties, the ledger (pure), outbox, journal, checkpoints.
+of small parts: intake, roster, fault duties, the ledger (pure), outbox, journal, checkpoints,
+and the host's verdict (did the machine keep the time asked?).
 
 Imports every other room of the environment; nothing outside the orchestrator imports it.
 """
@@ -10,6 +11,7 @@ __all__ = [
     "emulation",
     "entities",
     "fault_duties",
+    "host",
     "intake",
     "journal",
     "ledger",

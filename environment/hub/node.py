@@ -28,6 +28,7 @@ from swarm.environment.hub.counters import Counters
 from swarm.environment.hub.emulation import Emulation
 from swarm.environment.hub.entities import HubEntities
 from swarm.environment.hub.fault_duties import FaultDuties
+from swarm.environment.hub.host import HostClock
 from swarm.environment.hub.intake import Intake
 from swarm.environment.hub.journal import Journal
 from swarm.environment.hub.ledger import Ledger
@@ -83,6 +84,8 @@ class EnvironmentNode:
             injection, self.ledger.seed, timing, self.membership, self.roster, self.outbox,
             self.counters, self.journal,
         )  # fmt: skip
+        lags = timing.obs_lag + timing.act_lag
+        self.host = HostClock(emu.tick_ms, emu.lockstep, lags)  # did the machine keep up?
         self.tick = -1
         self.last_tick_ns: int | None = None  # when the last tick closed
         self.robots_on = [0] * self.ledger.n_tasks
@@ -101,9 +104,17 @@ class EnvironmentNode:
         """The run's terms as a welcome carries them: the model's config and the injection."""
         return {**self.config, "injection": self.emu.injection()}
 
+    def verdict(self, recent: bool = False) -> dict:
+        """The host's verdict (hub.host): over the run, or its last ticks (the live view)."""
+        c = self.counters
+        answered = c.choices_in_time + c.choices_late + c.choices_dropped + c.lost_choices
+        return self.host.verdict(time.monotonic(), c.obs_sent, answered, recent)
+
     def status(self, phase: str, force: bool = False, **extra) -> None:
         if not (force or self.journal.status_due()):
             return
+        if phase == "running":
+            extra.setdefault("host", self.verdict(recent=True))
         body = {
             "phase": phase,
             "run_id": self.run_id,
@@ -205,6 +216,7 @@ class EnvironmentNode:
     def step(self) -> bool:
         """One tick of docs/model.md; returns True when the run is cleared."""
         self.tick += 1
+        self.host.tick(time.monotonic(), time.thread_time())
         self.roster.started()
         self.ledger.open()
         tick = self.tick
@@ -243,6 +255,8 @@ class EnvironmentNode:
                 self._log_decision(d.robot, d.msg, in_time=False, dropped=True)
                 continue
             self.counters.count("choices_late" if d.late else "choices_in_time", d.robot)
+            delay_ms = d.msg.obs_delay_ms + d.msg.choice_delay_ms
+            self.host.decision(d.counted_tick - d.msg.tick, delay_ms)
             flags = {"late": d.late, "counted_tick": d.counted_tick}
             self._log_decision(d.robot, d.msg, in_time=not d.late, **flags)
         work = closed.work
@@ -329,6 +343,7 @@ class EnvironmentNode:
             "loads": self.ledger.loads.tolist(),
             **self.counters.totals(),
             "per_robot": {str(k): dict(v) for k, v in sorted(self.counters.per_robot.items())},
+            "host": self.verdict(),
         }
 
     def stop_robots(self, started: bool = True) -> None:

@@ -251,6 +251,8 @@ def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
         out["messages"], out["staleness"] = msgs, stale
         total = msgs["total"]
         out["membership"] = membership_summary(run)
+        out["host"] = host_verdict(run)
+        out["host_kept_up"] = None if out["host"] is None else out["host"].get("kept_up")
         out.update(
             rejoins=out["membership"]["rejoins"],
             lost=total.get("lost", 0),
@@ -298,3 +300,12 @@ def curves(runs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
         loads[: len(ld), i], loads[len(ld) :, i] = ld, ld[-1]
         robots[: len(on), i] = on
     return loads, robots
+
+
+def host_verdict(run: RunLog) -> dict | None:
+    """Whether the machine kept the time the run asked for (the hub's verdict in its
+    ``/summary``, swarm.environment.hub.host), or None for a log without one."""
+    host = (run.summary or {}).get("host")
+    if not isinstance(host, dict) or host.get("kept_up") not in (True, False, None):
+        return None
+    return host

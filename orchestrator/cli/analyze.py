@@ -109,6 +109,7 @@ def analyze(
     if plot is not None and not plot.parent.is_dir():
         raise _fail(f"cannot write {plot}: {plot.parent} is not a directory (--plot)")
     runs = analyse_paths(paths)
+    _warn_host(runs)
     result = {"n": len(runs), "runs": runs, "mean": analysis.aggregate(runs)}
     if plot is not None:
         from swarm.orchestrator.analysis.plots import plot_runs
@@ -129,6 +130,21 @@ def analyze(
         sys.stdout.write(tables.analysis_markdown(result))
     else:
         tables.print_analysis(result)
+
+
+def _warn_host(runs: list[dict]) -> None:
+    """On stderr: the emulated runs whose machine did not keep the time they asked for."""
+    slow = [r for r in runs if r.get("host_kept_up") is False]
+    if slow:
+        names = ", ".join(Path(r["file"]).name for r in slow[:3]) + (
+            " ..." if len(slow) > 3 else ""
+        )
+        typer.echo(
+            f"warning: the machine did not keep the time asked in {len(slow)} of {len(runs)} "
+            f"runs ({names}): their staleness and lateness are partly the host's, not the "
+            "model's ('host' in --format json); run them again with a larger --tick-ms",
+            err=True,
+        )
 
 
 def compare(

@@ -99,8 +99,24 @@ def print_up_summary(s: dict, title: str | None = None) -> None:
     table.add_row("joins / leaves / crashes", f"{g('joins')} / {g('leaves')} / {g('crashes')}")
     console.print(f"[bold]{title}[/bold]")
     console.print(table)
+    if (host := host_words(s)) is not None:
+        console.print(f"host: {host}", style=None if s["host"].get("kept_up") is not False else "red")  # fmt: skip
     if s.get("log"):
         console.print(f"log: {s['log']}")
+
+
+def host_words(s: dict) -> str | None:
+    """The host's verdict of a run's summary in words (None where it has none, or one that
+    did not come from a hub of this version: a watcher's summary came over the bus)."""
+    from swarm.environment.hub.host import in_words
+
+    host = s.get("host")
+    if not isinstance(host, dict):
+        return None
+    try:
+        return in_words(host, int(s.get("alive") or 0))
+    except (TypeError, ValueError, KeyError):
+        return None
 
 
 def print_standing_summary(summaries: list[dict], runs: int) -> None:

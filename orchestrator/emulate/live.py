@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import collections
 import json
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -187,6 +188,22 @@ def _fault_line(f: dict, width: int = 72) -> str:
     return (f"tick {f['tick']}: {f['kind']}{who}" + (f" ({what})" if what else ""))[:width]
 
 
+def _host_line(host, robots: int) -> Text | None:
+    """The host's live verdict in words, when the machine is not keeping the time asked
+    (swarm.environment.hub.host); None otherwise, or for anything not a verdict."""
+    if not isinstance(host, dict) or host.get("kept_up") is not False:
+        return None
+    asked, p50, suggest = (host.get(k) for k in ("tick_ms_asked", "tick_ms_p50", "suggest_tick_ms"))
+    numbers = (asked, p50, suggest)
+    if not all(isinstance(x, int | float) and math.isfinite(x) for x in numbers):
+        return None
+    return Text(
+        f"this machine cannot keep {robots} robots at --tick-ms {asked:g}: ticks are "
+        f"{p50:.0f} ms; try --tick-ms {suggest:g} or fewer robots",
+        style="red",
+    )
+
+
 def render(title: str, watcher: Watcher, rate: float, waiting: str = "starting...") -> Group:
     """The live view: loads and robots per task, tick rate, membership, messages, faults."""
     header = Text(title, style="bold")
@@ -218,6 +235,8 @@ def render(title: str, watcher: Watcher, rate: float, waiting: str = "starting..
         f"rejected {c['rejected']}",
     ]
     parts = [header, table, *map(Text, lines)]
+    if (host := _host_line(status.get("host"), c["alive"])) is not None:
+        parts.append(host)
     if watcher.fault_counts:
         counts = ", ".join(f"{k} {v}" for k, v in sorted(watcher.fault_counts.items()))
         parts.append(Text(f"faults: {counts}", style="yellow"))

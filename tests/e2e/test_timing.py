@@ -130,3 +130,31 @@ def test_robots_kept_for_a_restart_decide_as_fresh_as_any(swarm, tmp_path):
     ages = _decision_ages(tmp_path / "logs" / "kept.mcap")
     assert len(ages) > 0.9 * 30 * 300
     assert np.percentile(ages, 95) <= 2, np.percentile(ages, [50, 95, 100])
+
+
+def test_a_run_that_keeps_the_time_asked_says_so(swarm, tmp_path):
+    summary = swarm.up_json(
+        *("--robots", "10", "--tick-ms", "20", "--max-ticks", "150", "--run-id", "calm"),
+        *("--loads", ",".join(["100000"] * 4)),
+    )
+    host = summary["host"]
+    assert host["kept_up"] is True and host["suggest_tick_ms"] is None, host
+    assert host["tick_ms_asked"] == 20 and host["answered"] > 0.9
+    (logged,) = read_log(tmp_path / "logs" / "calm.mcap")["/summary"]
+    assert logged["host"]["kept_up"] is True  # the log says it too
+
+
+def test_an_overloaded_host_says_so_and_its_decisions_stay_fresh(swarm, tmp_path):
+    """100 robots at --tick-ms 5 on two cores: the ticks stretch, the run says it did not
+    keep up and what to try, and no backlog builds (decisions stay a few ticks old)."""
+    summary = swarm.up_json(
+        *("--robots", "100", "--tick-ms", "5", "--max-ticks", "300", "--run-id", "busy"),
+        *("--loads", ",".join(["100000"] * 4)),
+    )
+    host = summary["host"]
+    assert host["kept_up"] is False and host["suggest_tick_ms"] > 5, host
+    assert any("ticks took" in m for m in host["missed"]), host
+    ages = _decision_ages(tmp_path / "logs" / "busy.mcap")
+    assert np.percentile(ages, 95) <= 3, np.percentile(ages, [50, 95, 100])
+    done = swarm.run("analyze", str(tmp_path / "logs" / "busy.mcap"))
+    assert done.returncode == 0 and "did not keep the time asked" in done.stderr
