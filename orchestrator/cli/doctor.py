@@ -35,7 +35,7 @@ def doctor(
     """Check an endpoint: reachability, round-trip time, versions, the runs and robots there,
     and the usual failures (wrong address, port in use, firewall, wrong run id, version)."""
     from swarm.environment.bus.session import check_endpoint
-    from swarm.orchestrator.cli.options import check_run_id, parse_host_port, pki_files
+    from swarm.orchestrator.cli.connection import check_run_id, parse_host_port, pki_files
     from swarm.orchestrator.emulate.probe import probe
 
     if connect is None and listen is None:

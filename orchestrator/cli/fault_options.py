@@ -1,17 +1,22 @@
-"""The fault options `swarm sim`, `swarm up` and `swarm experiment` share, and the TOML scenario file.
+"""The fault and the timing options `swarm sim`, `swarm up` and `swarm experiment` share, as
+two option groups (swarm.orchestrator.cli.groups), and the TOML scenario file.
 
     --loss P [--burst B]  --partition SPEC@T1-T2 (repeatable)  --crash K@T[+D] (repeatable)
     --restart fresh|keep  --faults FILE.toml
+    --obs-lag L  --act-lag A  --on-silence persist|idle  --max-staleness K
 
 A scenario file names a schedule with the same keys (``loss``, ``burst``,
 ``partition = ["0-9@100-150"]``, ``crash = ["3@50+20"]``, ``restart``, and an
 optional ``name``); options given on the command line override it. The result
-is a :class:`swarm.environment.model.faults.FaultModel`, part of the run's configuration.
+is a :class:`swarm.environment.model.faults.FaultModel`, part of the run's configuration;
+the timing options make its :class:`swarm.environment.model.timing.Timing`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
@@ -19,6 +24,7 @@ import typer
 
 from swarm.environment.errors import ConfigError
 from swarm.environment.model.faults import Crash, FaultModel, Partition
+from swarm.environment.model.timing import Timing
 
 FAULTS = "Faults (simulator and emulator alike)"
 
@@ -73,54 +79,53 @@ FaultsFileOpt = Annotated[
     ),
 ]
 
-FAULT_OPTIONS = ("loss", "burst", "partition", "crash", "restart", "faults_file")
 
+@dataclass(frozen=True)
+class FaultOptions:
+    """The fault schedule: each option left out (None) comes from --faults, else the default."""
 
-def fault_options(values: dict) -> dict:
-    """The fault options among a command's parameters (pass it ``locals()``)."""
-    return {name: values[name] for name in FAULT_OPTIONS}
+    loss: LossOpt = None
+    burst: BurstOpt = None
+    partition: PartitionOpt = None
+    crash: CrashOpt = None
+    restart: RestartOpt = None
+    faults_file: FaultsFileOpt = None
 
-
-def build_faults(
-    *,
-    loss: float | None,
-    burst: float | None,
-    partition: list[str] | None,
-    crash: list[str] | None,
-    restart: str | None,
-    faults_file: Path | None,
-) -> tuple[FaultModel, dict | None]:
-    """The run's fault model, and the scenario file's contents (for the log); usage errors
-    name the option."""
-    scenario = read_scenario(faults_file)
-    spec = {k: v for k, v in scenario.items() if k != "name"}
-    given = {"loss": loss, "burst": burst, "partition": partition, "crash": crash}
-    spec.update({k: v for k, v in given.items() if v is not None})
-    if restart is not None:
-        spec["restart"] = restart
-    unknown = sorted(set(spec) - {"loss", "burst", "partition", "crash", "restart"})
-    if unknown:
-        raise typer.BadParameter(
-            f"unknown keys {unknown} in {faults_file}: use loss, burst, partition, crash, "
-            "restart (and name)",
-            param_hint="'--faults'",
-        )
-    try:
-        model = FaultModel(
-            loss=float(spec.get("loss", 0.0)),
-            burst=None if spec.get("burst") is None else float(spec["burst"]),
-            partitions=tuple(Partition.parse(str(p)) for p in _listed(spec.get("partition"))),
-            crashes=tuple(Crash.parse(str(c)) for c in _listed(spec.get("crash"))),
-            restart=str(spec.get("restart", "fresh")),
-        )
-    except ConfigError as err:
-        text = str(err)
-        names = ("partition", "crash", "restart", "burst", "loss")
-        hint = next((f"'--{k}'" for k in names if f"'{k}'" in text), "'--faults'")
-        raise typer.BadParameter(text, param_hint=hint) from None
-    except (TypeError, ValueError) as err:
-        raise typer.BadParameter(f"{faults_file}: {err}", param_hint="'--faults'") from None
-    return model, (scenario or None)
+    def build(self) -> tuple[FaultModel, dict | None]:
+        """The run's fault model, and the scenario file's contents (for the log); usage errors
+        name the option."""
+        scenario = read_scenario(self.faults_file)
+        spec = {k: v for k, v in scenario.items() if k != "name"}
+        given = {"loss": self.loss, "burst": self.burst}
+        given |= {"partition": self.partition, "crash": self.crash}
+        spec.update({k: v for k, v in given.items() if v is not None})
+        if self.restart is not None:
+            spec["restart"] = self.restart
+        unknown = sorted(set(spec) - {"loss", "burst", "partition", "crash", "restart"})
+        if unknown:
+            raise typer.BadParameter(
+                f"unknown keys {unknown} in {self.faults_file}: use loss, burst, partition, "
+                "crash, restart (and name)",
+                param_hint="'--faults'",
+            )
+        try:
+            model = FaultModel(
+                loss=float(spec.get("loss", FaultModel.loss)),
+                burst=None if spec.get("burst") is None else float(spec["burst"]),
+                partitions=tuple(Partition.parse(str(p)) for p in _listed(spec.get("partition"))),
+                crashes=tuple(Crash.parse(str(c)) for c in _listed(spec.get("crash"))),
+                restart=str(spec.get("restart", FaultModel.restart)),
+            )
+        except ConfigError as err:
+            text = str(err)
+            names = ("partition", "crash", "restart", "burst", "loss")
+            hint = next((f"'--{k}'" for k in names if f"'{k}'" in text), "'--faults'")
+            raise typer.BadParameter(text, param_hint=hint) from None
+        except (TypeError, ValueError) as err:
+            raise typer.BadParameter(
+                f"{self.faults_file}: {err}", param_hint="'--faults'"
+            ) from None
+        return model, (scenario or None)
 
 
 def _listed(value) -> list:
@@ -174,17 +179,24 @@ MaxStalenessOpt = Annotated[
         rich_help_panel=TIMING,
     ),
 ]
-TIMING_OPTIONS = ("obs_lag", "act_lag", "on_silence", "max_staleness")
 
 
-def build_timing(values: dict):
-    """The run's Timing from a command's parameters (pass it ``locals()``)."""
-    from swarm.environment.model.timing import Timing
+@dataclass(frozen=True)
+class TimingOptions:
+    """Commitments and lags: the run's Timing."""
 
-    try:
-        return Timing(**{name: values[name] for name in TIMING_OPTIONS})
-    except ConfigError as err:
-        name = next((k for k in TIMING_OPTIONS if f"'{k}'" in str(err)), "on_silence")
-        raise typer.BadParameter(
-            str(err), param_hint="'--" + name.replace("_", "-") + "'"
-        ) from None
+    obs_lag: ObsLagOpt = Timing.obs_lag
+    act_lag: ActLagOpt = Timing.act_lag
+    on_silence: OnSilenceOpt = Timing.on_silence
+    max_staleness: MaxStalenessOpt = Timing.max_staleness
+
+    def build(self) -> Timing:
+        """The run's Timing; a usage error names the option."""
+        try:
+            return Timing(**dataclasses.asdict(self))
+        except ConfigError as err:
+            names = [f.name for f in dataclasses.fields(self)]
+            name = next((k for k in names if f"'{k}'" in str(err)), "on_silence")
+            raise typer.BadParameter(
+                str(err), param_hint="'--" + name.replace("_", "-") + "'"
+            ) from None

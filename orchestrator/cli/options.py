@@ -1,8 +1,10 @@
-"""The CLI's shared model options (Annotated Typer types) and their parsing into a RunConfig.
+"""The CLI's model and policy options, as two option groups, and their parsing into a RunConfig.
 
-`swarm sim` and `swarm up` take the same model options; they are declared once
-here. This module is the CLI edge: it turns text into typed values and domain
-errors into one-line usage errors that name the option.
+`swarm sim` and `swarm up` take the same options: :class:`PolicyOptions` and
+:class:`ModelOptions` declare them once (swarm.orchestrator.cli.groups), with the
+defaults of the domain classes; :func:`build_config` turns them, the fault and the
+timing groups into one RunConfig. This module is the CLI edge: it turns text into
+typed values and domain errors into one-line usage errors that name the option.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import re
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
@@ -18,8 +21,8 @@ import typer
 from swarm.environment.errors import ConfigError
 from swarm.environment.hub.emulation import Emulation
 from swarm.environment.model.world import WorldParams
+from swarm.orchestrator.cli.fault_options import FaultOptions, TimingOptions
 from swarm.orchestrator.config import ORACLE, RunConfig
-from swarm.orchestrator.emulate.foxglove import DEFAULT_BIND
 from swarm.robot.errors import PolicyConfigError, PolicyLoadError
 from swarm.robot.registry import PolicySpec
 
@@ -57,12 +60,9 @@ ParamFileOpt = Annotated[
     ),
 ]
 RobotsOpt = Annotated[int, typer.Option(min=1, help="Number of robots N.", rich_help_panel=MODEL)]
-LoadsOpt = Annotated[
-    str,
-    typer.Option(
-        help="Initial loads per task, comma-separated integers >= 0.", rich_help_panel=MODEL
-    ),
-]
+LOADS_HELP = "Initial loads per task, comma-separated integers >= 0."
+LOADS_DEFAULT = ",".join(str(load) for load in WorldParams.loads)
+LoadsOpt = Annotated[str, typer.Option(help=LOADS_HELP, rich_help_panel=MODEL)]
 NoiseOpt = Annotated[
     float,
     typer.Option(
@@ -123,6 +123,47 @@ WorkRatesOpt = Annotated[
     ),
 ]
 
+
+@dataclass(frozen=True)
+class PolicyOptions:
+    """--algorithm and its parameters: the named options, --param, --param-file."""
+
+    algorithm: AlgorithmOpt = RunConfig.algorithm
+    selection: SelectionOpt = None
+    sigma: SigmaOpt = None
+    theta_min: ThetaMinOpt = None
+    theta_max: ThetaMaxOpt = None
+    steepness: SteepnessOpt = None
+    learning_rate: LearningRateOpt = None
+    param: ParamOpt = None
+    param_file: ParamFileOpt = None
+
+    def named(self) -> dict[str, object]:
+        """The options that set the policy parameter of their name (kept from before --param)."""
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in ("algorithm", "param", "param_file")
+        }
+
+    def spec(self) -> PolicySpec:
+        values = policy_values(param=self.param, param_file=self.param_file, **self.named())
+        return policy_spec(self.algorithm, values)
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """The world and the team: robots, loads, noise, arrivals, work rates, the tick limit."""
+
+    robots: RobotsOpt = RunConfig.robots
+    loads: LoadsOpt = LOADS_DEFAULT
+    noise: NoiseOpt = WorldParams.noise
+    arrivals: ArrivalsOpt = None
+    arrival_decay: DecayOpt = WorldParams.arrival_decay
+    max_ticks: MaxTicksOpt = WorldParams.max_ticks
+    work_rates: WorkRatesOpt = None
+
+
 _INTS = re.compile(r"^\s*\d+\s*(,\s*\d+\s*)*$")
 _NUMBERS = re.compile(r"^\s*[0-9.eE+]+\s*(,\s*[0-9.eE+]+\s*)*$")
 
@@ -162,44 +203,14 @@ def parse_work_rates(text: str | None) -> tuple[tuple[int, ...], ...] | None:
     return tuple(tuple(int(x) for x in r.split(",")) for r in rows)
 
 
-# options that set a policy parameter of the same name (kept from before --param)
-PARAMETER_OPTIONS = ("selection", "sigma", "theta_min", "theta_max", "steepness", "learning_rate")
-
-
 def option_name(message: str) -> str:
     """Rewrite a domain error's field names ('max_ticks') as the CLI's (--max-ticks)."""
     classes = (RunConfig, WorldParams, Emulation)
     names = {f.name for cls in classes for f in dataclasses.fields(cls)} | {"crash"}
-    names |= set(PARAMETER_OPTIONS)
+    names |= set(PolicyOptions().named())
     for name in names:
         message = message.replace(f"'{name}'", "--" + name.replace("_", "-"))
     return re.sub(r"'([a-z_][a-z0-9_]*)' must", r"--param \1 must", message)
-
-
-MODEL_OPTIONS = (
-    "algorithm",
-    "selection",
-    "robots",
-    "loads",
-    "noise",
-    "arrivals",
-    "arrival_decay",
-    "seed",
-    "max_ticks",
-    "sigma",
-    "theta_min",
-    "theta_max",
-    "steepness",
-    "learning_rate",
-    "work_rates",
-    "param",
-    "param_file",
-)
-
-
-def model_options(values: dict) -> dict:
-    """The model options among a command's parameters (pass it ``locals()``)."""
-    return {name: values[name] for name in MODEL_OPTIONS}
 
 
 def parse_params(pairs: list[str] | None) -> dict[str, str]:
@@ -258,110 +269,36 @@ def policy_values(
 
 
 def build_config(
+    policy: PolicyOptions,
+    model: ModelOptions,
+    faults: FaultOptions,
+    timing: TimingOptions,
     *,
-    algorithm: str,
-    selection: str | None,
-    robots: int,
-    loads: str,
-    noise: float,
-    arrivals: str | None,
-    arrival_decay: float,
     runs: int,
     seed: int,
-    max_ticks: int,
-    sigma: float | None,
-    theta_min: float | None,
-    theta_max: float | None,
-    steepness: float | None,
-    learning_rate: float | None,
-    work_rates: str | None,
-    param: list[str] | None = None,
-    param_file: Path | None = None,
-) -> RunConfig:
-    """Parse and validate; a bad value raises typer.BadParameter naming the option."""
-    load_values = parse_loads(loads)
-    values = policy_values(
-        param=param,
-        param_file=param_file,
-        selection=selection,
-        sigma=sigma,
-        theta_min=theta_min,
-        theta_max=theta_max,
-        steepness=steepness,
-        learning_rate=learning_rate,
-    )
-    spec = policy_spec(algorithm, values)
+) -> tuple[RunConfig, dict | None]:
+    """Parse and validate the groups into the run's configuration, and the fault scenario
+    file's contents (for the log); a bad value raises typer.BadParameter naming the option."""
+    load_values = parse_loads(model.loads)
+    spec = policy.spec()
     try:
         world = WorldParams(
             loads=load_values,
-            noise=noise,
-            arrivals=parse_rates(arrivals),
-            arrival_decay=arrival_decay,
-            max_ticks=max_ticks,
+            noise=model.noise,
+            arrivals=parse_rates(model.arrivals),
+            arrival_decay=model.arrival_decay,
+            max_ticks=model.max_ticks,
         )
-        return RunConfig(
+        cfg = RunConfig(
             world=world,
             policy=spec,
-            algorithm=algorithm if algorithm == ORACLE else spec.name,
-            robots=robots,
+            algorithm=policy.algorithm if policy.algorithm == ORACLE else spec.name,
+            robots=model.robots,
             runs=runs,
             seed=seed,
-            work_rates=parse_work_rates(work_rates),
+            work_rates=parse_work_rates(model.work_rates),
         )
     except ConfigError as err:
         raise typer.BadParameter(option_name(str(err))) from None
-
-
-_HOST_PORT = re.compile(r"^(?P<host>[A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(?P<port>\d{1,5})$")
-
-
-def check_run_id(run_id: str) -> str:
-    from swarm.environment.wire.protocol import check_run_id as check
-
-    try:
-        return check(run_id)
-    except ValueError as err:
-        raise typer.BadParameter(str(err), param_hint="'--run-id'") from None
-
-
-def pki_files(pki_dir: Path, names: list[str], connect: str | None = None):
-    """The TLS files of each of ``names`` in a run's PKI directory (those of the first are
-    returned); a usage error naming --pki if one is missing, or --connect if ``connect`` is
-    not a TLS endpoint (a secure run is reached over TLS only)."""
-    from swarm.environment.errors import PkiError
-    from swarm.environment.security import pki
-
-    try:
-        files = [pki.files(pki_dir, name) for name in names]
-    except PkiError as err:
-        raise typer.BadParameter(str(err), param_hint="'--pki'") from None
-    if connect is not None and not connect.startswith("tls/"):
-        raise typer.BadParameter(
-            f"a secure run is reached over TLS: use tls/HOST:PORT, got {connect!r}",
-            param_hint="'--connect'",
-        )
-    return files[0] if files else None
-
-
-def parse_host_port(text: str, option: str) -> tuple[str, int]:
-    """``HOST:PORT`` (an IPv6 host in brackets) to (host, port); a usage error names ``option``."""
-    match = _HOST_PORT.match(text)
-    if match is None or int(match["port"]) > 65535:
-        raise typer.BadParameter(
-            f"expected HOST:PORT such as 127.0.0.1:7447 (port 0: any free one), got {text!r}",
-            param_hint=f"'{option}'",
-        )
-    return match["host"].strip("[]"), int(match["port"])
-
-
-FOXGLOVE_DEFAULT = DEFAULT_BIND
-FoxgloveOpt = Annotated[
-    str | None,
-    typer.Option(
-        metavar="[HOST:PORT]",
-        help="Serve the run live over the Foxglove WebSocket protocol (Foxglove, Lichtblick: "
-        f"open a connection to ws://HOST:PORT); alone: {FOXGLOVE_DEFAULT}, loopback only. "
-        "Channels and schemas as in the run's log.",
-        show_default=False,
-    ),
-]
+    fault_model, scenario = faults.build()
+    return cfg.with_(faults=fault_model, timing=timing.build()), scenario

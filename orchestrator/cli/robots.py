@@ -12,8 +12,8 @@ from typing import Annotated
 import typer
 
 from swarm.environment.security.acl import robot_name
-from swarm.orchestrator.cli.options import check_run_id, pki_files
-from swarm.orchestrator.cli.up import LeaseOpt, PkiOpt
+from swarm.orchestrator.cli.connection import ConnectionOptions, check_run_id, pki_files
+from swarm.orchestrator.cli.groups import grouped
 
 
 class Restart(StrEnum):
@@ -21,14 +21,15 @@ class Restart(StrEnum):
     fresh = "fresh"
 
 
+@grouped
 def robot(
+    *,
     connect: Annotated[
         str, typer.Option(help="The environment's endpoint, e.g. tcp/192.168.1.10:7447.")
     ],
     run_id: Annotated[str, typer.Option(help="The run to join (printed by 'swarm up').")],
     ids: Annotated[str, typer.Option(help="Robot ids to run here, e.g. 10-19 or 0,2,4.")],
-    lease_ms: LeaseOpt = None,
-    pki_dir: PkiOpt = None,
+    connection: ConnectionOptions,
     join_timeout_s: Annotated[
         float,
         typer.Option(
@@ -67,12 +68,13 @@ def robot(
         robot_ids = parse_ids(ids)
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="'--ids'") from None
-    if pki_dir is not None:
-        pki_files(pki_dir, [robot_name(r) for r in robot_ids], connect)
+    if connection.pki_dir is not None:
+        pki_files(connection.pki_dir, [robot_name(r) for r in robot_ids], connect)
     options = {"join_timeout_s": join_timeout_s, "give_up_s": give_up_s}
     options["restart"] = restart.value
-    pki_path = None if pki_dir is None else str(pki_dir.resolve())
-    fleet = RobotFleet(connect, run_id, lease_ms, pki_path, options=options, grouped=True)
+    fleet = RobotFleet(
+        connect, run_id, connection.lease_ms, connection.pki_path, options=options, grouped=True
+    )
     fleet.start(robot_ids)
     print(
         f"started {len(robot_ids)} robots on {socket.gethostname()} for run {run_id} at {connect}",

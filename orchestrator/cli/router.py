@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from swarm.orchestrator.cli.up import LeaseOpt
+from swarm.orchestrator.cli.connection import LeaseOpt
 
 
 def router(

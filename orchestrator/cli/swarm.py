@@ -12,7 +12,7 @@ import sys
 
 import typer
 
-from swarm.orchestrator.cli.options import FOXGLOVE_DEFAULT
+from swarm.orchestrator.cli.connection import FOXGLOVE_DEFAULT
 
 try:  # recent typer vendors click; older ones use the click package
     from typer._click import exceptions as click_errors
@@ -38,8 +38,6 @@ def _register() -> None:
         analyze,
         doctor,
         experiment,
-        experiment_faults,
-        experiment_latency,
         pki,
         policy,
         robots,
@@ -48,9 +46,6 @@ def _register() -> None:
         up,
         watch,
     )
-
-    assert experiment_faults.faults  # registered on the experiment app by importing it
-    assert experiment_latency.latency
 
     policies = policy.catalogue()  # the registered policies and their parameters, in --help
     app.command("sim", epilog=policies)(sim.sim)

@@ -13,9 +13,16 @@ from swarm.environment.errors import ConfigError
 from swarm.environment.hub.emulation import Emulation
 from swarm.orchestrator.cli import fault_options as f
 from swarm.orchestrator.cli import options as o
-from swarm.orchestrator.config import ORACLE
-
-EMU = "Emulation"
+from swarm.orchestrator.cli.connection import (
+    EMU,
+    LOOPBACK,
+    ConnectionOptions,
+    FoxgloveOpt,
+    check_run_id,
+    parse_host_port,
+)
+from swarm.orchestrator.cli.groups import grouped
+from swarm.orchestrator.config import ORACLE, RunConfig
 
 
 def _parse_delay(text: str | None) -> tuple[float, float]:
@@ -33,37 +40,10 @@ def _parse_delay(text: str | None) -> tuple[float, float]:
     return parts[0], parts[1] if len(parts) == 2 else 0.0
 
 
-PkiOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--pki",
-        help="A secure run: mutual TLS and access control with the certificates in this "
-        "directory (swarm pki init).",
-        rich_help_panel=EMU,
-    ),
-]
-LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
-
-LeaseOpt = Annotated[
-    int | None,
-    typer.Option(
-        min=100,
-        max=600_000,
-        help="Zenoh lease in ms: how soon a dead link (a cut cable) is seen; Zenoh's default is 10000.",
-        rich_help_panel=EMU,
-    ),
-]
-
-
+@grouped
 def up(
-    robots: o.RobotsOpt = 30,
-    algorithm: o.AlgorithmOpt = "threshold",
-    selection: o.SelectionOpt = None,
-    loads: o.LoadsOpt = "100,200,300,400",
-    noise: o.NoiseOpt = 0.005,
-    arrivals: o.ArrivalsOpt = None,
-    arrival_decay: o.DecayOpt = 1.0,
-    seed: o.SeedOpt = 0,
+    *,
+    seed: o.SeedOpt = RunConfig.seed,
     runs: Annotated[
         int,
         typer.Option(
@@ -73,27 +53,20 @@ def up(
             "processes, reset between two runs; each run has its own log, <run-id>-r<k>.mcap.",
         ),
     ] = 1,
-    max_ticks: o.MaxTicksOpt = 10_000,
-    sigma: o.SigmaOpt = None,
-    theta_min: o.ThetaMinOpt = None,
-    theta_max: o.ThetaMaxOpt = None,
-    steepness: o.SteepnessOpt = None,
-    learning_rate: o.LearningRateOpt = None,
-    work_rates: o.WorkRatesOpt = None,
-    param: o.ParamOpt = None,
-    param_file: o.ParamFileOpt = None,
+    model: o.ModelOptions,
+    policy: o.PolicyOptions,
     lockstep: Annotated[
         bool,
         typer.Option(
             help="Wait for every live robot's choice before the next tick.", rich_help_panel=EMU
         ),
-    ] = False,
+    ] = Emulation.lockstep,
     tick_ms: Annotated[
         float,
         typer.Option(
             min=0.1, help="Asynchronous mode: the environment's tick period.", rich_help_panel=EMU
         ),
-    ] = 20.0,
+    ] = Emulation.tick_ms,
     timeout_ms: Annotated[
         float,
         typer.Option(
@@ -101,17 +74,9 @@ def up(
             help="Lockstep: a robot silent this long counts as idle for the tick.",
             rich_help_panel=EMU,
         ),
-    ] = 1000.0,
-    loss: f.LossOpt = None,
-    burst: f.BurstOpt = None,
-    partition: f.PartitionOpt = None,
-    crash: f.CrashOpt = None,
-    restart: f.RestartOpt = None,
-    faults_file: f.FaultsFileOpt = None,
-    obs_lag: f.ObsLagOpt = 0,
-    act_lag: f.ActLagOpt = 0,
-    on_silence: f.OnSilenceOpt = "persist",
-    max_staleness: f.MaxStalenessOpt = None,
+    ] = Emulation.timeout_ms,
+    faults: f.FaultOptions,
+    timing: f.TimingOptions,
     duplicate: Annotated[
         float,
         typer.Option(
@@ -121,7 +86,7 @@ def up(
             "receivers must not mind).",
             rich_help_panel=EMU,
         ),
-    ] = 0.0,
+    ] = Emulation.duplicate,
     delay_ms: Annotated[
         str | None,
         typer.Option(
@@ -156,10 +121,9 @@ def up(
             help="Give up when the robots have not all joined by then.",
             rich_help_panel=EMU,
         ),
-    ] = 60.0,
-    lease_ms: LeaseOpt = None,
-    pki_dir: PkiOpt = None,
-    foxglove: o.FoxgloveOpt = None,
+    ] = Emulation.join_timeout_s,
+    connection: ConnectionOptions,
+    foxglove: FoxgloveOpt = None,
     resume: Annotated[
         Path | None,
         typer.Option(
@@ -178,14 +142,12 @@ def up(
         from swarm.orchestrator.cli.resume import resume_run
 
         return resume_run(resume, quiet=quiet, json_out=json_out)
-    if algorithm == ORACLE:
+    if policy.algorithm == ORACLE:
         raise typer.BadParameter(
             "oracle is a central allocator with no robots of its own; use it in 'swarm sim'",
             param_hint="'--algorithm'",
         )
-    cfg = o.build_config(runs=1, **o.model_options(locals()))
-    model, scenario = f.build_faults(**f.fault_options(locals()))
-    cfg = cfg.with_(faults=model, timing=f.build_timing(locals()))
+    cfg, scenario = o.build_config(policy, model, faults, timing, runs=1, seed=seed)
     mean, jitter = _parse_delay(delay_ms)
     try:
         emu = Emulation(
@@ -196,22 +158,22 @@ def up(
             jitter_ms=jitter,
             duplicate=duplicate,
             join_timeout_s=join_timeout_s,
-            lease_ms=lease_ms,
-            pki_dir=None if pki_dir is None else str(pki_dir.resolve()),
+            lease_ms=connection.lease_ms,
+            pki_dir=connection.pki_path,
         )
     except ConfigError as err:
         raise typer.BadParameter(o.option_name(str(err))) from None
-    run_id = o.check_run_id(run_id or time.strftime("%Y%m%d-%H%M%S") + f"-s{seed}")
-    host, port = o.parse_host_port(listen, "--listen")
-    serve = None if foxglove is None else o.parse_host_port(foxglove, "--foxglove")
-    spawn = robots if spawn is None else spawn
-    if spawn > robots:
+    run_id = check_run_id(run_id or time.strftime("%Y%m%d-%H%M%S") + f"-s{seed}")
+    host, port = parse_host_port(listen, "--listen")
+    serve = None if foxglove is None else parse_host_port(foxglove, "--foxglove")
+    spawn = model.robots if spawn is None else spawn
+    if spawn > model.robots:
         raise typer.BadParameter(
-            f"cannot start more robots ({spawn}) than the run has (--robots {robots})",
+            f"cannot start more robots ({spawn}) than the run has (--robots {model.robots})",
             param_hint="'--spawn'",
         )
-    _check_security(pki_dir, spawn, host)  # the certificates of the robots started here
-    if runs > 1 and getattr(model, "crashes", ()):
+    _check_security(connection.pki_dir, spawn, host)  # the certificates of the robots started here
+    if runs > 1 and cfg.faults.crashes:
         raise typer.BadParameter(
             "a standing swarm cannot bring crashed robot processes back for the next run; "
             "run a crash schedule as one run per 'swarm up' (leave out --runs)",

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from swarm.orchestrator.cli import options as o
+from swarm.orchestrator.cli import connection as o
 
 
 def watch(

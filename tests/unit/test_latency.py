@@ -149,7 +149,7 @@ def test_a_robot_that_stopped_deciding_is_stalled():
 def test_bad_levels_are_a_bad_parameter(text):
     import typer
 
-    from swarm.orchestrator.cli.experiment_latency import _levels
+    from swarm.orchestrator.cli.experiment.latency import _levels
 
     with pytest.raises(typer.BadParameter, match="expected"):
         _levels(text, "'--levels'")

@@ -5,16 +5,16 @@ from __future__ import annotations
 
 import json
 import math
-import shlex
 import sys
 import time
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Annotated
 
 import typer
 
-from swarm.orchestrator.cli.experiment import _names, _policies, app, make_out
-from swarm.orchestrator.cli.options import parse_loads
+from swarm.orchestrator.cli.experiment import common
+from swarm.orchestrator.cli.groups import grouped
+from swarm.orchestrator.cli.options import LOADS_DEFAULT, LOADS_HELP, parse_loads
 from swarm.orchestrator.experiments import latency as lx
 
 
@@ -35,18 +35,17 @@ def _levels(text: str, option: str) -> tuple[float, ...]:
     return tuple(sorted(set(values)))
 
 
-@app.command("latency")
+@dataclass(frozen=True)
+class LatencyGrid(common.Grid):
+    runs: Annotated[int, typer.Option(min=1, help="Simulator repetitions per cell.")] = 10
+    max_ticks: common.MaxTicksOpt = common.SHORT_MAX_TICKS
+
+
+@grouped
 def latency(
-    out: Annotated[
-        Path, typer.Option(help="Directory to write figures, results.csv and REPORT.md to.")
-    ],
-    runs: Annotated[int, typer.Option(min=1, help="Simulator repetitions per cell.")] = 10,
-    robots: Annotated[int, typer.Option(min=1, help="Robots N.")] = 30,
-    seed: Annotated[int, typer.Option(min=0, help="Repetition r uses seed + r.")] = 0,
-    max_ticks: Annotated[int, typer.Option(min=1, help="Stop a run that has not cleared.")] = 3000,
-    loads: Annotated[
-        str, typer.Option(help="Initial loads per task, comma-separated integers >= 0.")
-    ] = "100,200,300,400",
+    *,
+    grid: LatencyGrid,
+    loads: Annotated[str, typer.Option(help=LOADS_HELP)] = LOADS_DEFAULT,
     levels: Annotated[
         str,
         typer.Option(help=f"Round trip / tick period rho, each in [0, {lx.MAX_RHO:g}]."),
@@ -57,10 +56,7 @@ def latency(
             min=1.0, max=1000.0, help="Emulated tick period T (ms); delay rho T / 2 each way."
         ),
     ] = 20.0,
-    algorithms: Annotated[
-        str, typer.Option(help="Policies to compare (any registered).")
-    ] = "threshold,automata",
-    selections: Annotated[str, typer.Option(help="Subset of max,random.")] = "max,random",
+    choices: common.Policies,
     emulate: Annotated[
         bool,
         typer.Option(
@@ -91,52 +87,41 @@ def latency(
     elif emulate_levels is not None:
         raise typer.BadParameter("needs --emulate", param_hint="'--emulate-levels'")
     plan = lx.LatencyPlan(
-        algorithms=_policies(algorithms),
-        selections=_names(selections, lx.SELECTIONS, "'--selections'"),
+        algorithms=choices.names(),
+        selections=choices.rules(lx.SELECTIONS),
         levels=rhos,
-        robots=robots,
-        runs=runs,
-        seed=seed,
-        max_ticks=max_ticks,
+        robots=grid.robots,
+        runs=grid.runs,
+        seed=grid.seed,
+        max_ticks=grid.max_ticks,
         loads=parse_loads(loads),
         tick_ms=tick_ms,
         emulate_levels=emulated,
         emulate_runs=emulate_runs,
     )
-    make_out(out)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
+    out = grid.make_out()
     from swarm.orchestrator.experiments import latency_report as lr
 
     started = time.perf_counter()
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())
-    with Progress(*columns, console=Console(stderr=True)) as bar:
-        task = bar.add_task("simulating", total=len(plan.cells()))
-
-        def progress(what: str, done: int) -> None:
-            bar.update(task, advance=done, description=what or "simulating")
-
+    with common.progress_bar(len(plan.cells())) as progress:
         results, sims = lx.simulate_latency(plan, progress)
         if emulate:
             lx.emulate_latency(plan, results, sims, out / "logs", progress)
     wall_s = time.perf_counter() - started
     rows = [lx.row(r, sims) for r in results]
     lr.write_csv(rows, out / "results.csv")
-    figures = lr.write_figures(rows, out, f"{robots} robots, {runs} runs, T {tick_ms:g} ms")
-    header = {
-        "command": "swarm " + shlex.join(sys.argv[1:]),
-        "robots": robots,
-        "loads": list(plan.loads),
-        "runs": runs,
-        "seed": seed,
-        "tick_ms": tick_ms,
-        "emulate_runs": emulate_runs if emulate else 0,
-        "wall_s": wall_s,
-    }
+    label = f"{grid.robots} robots, {grid.runs} runs, T {tick_ms:g} ms"
+    figures = lr.write_figures(rows, out, label)
     errors = [f"{r.cell.line} rho {r.cell.level:g}: {e.error}" for r in results
               for e in r.emulated if e.error]  # fmt: skip
-    header["errors"] = errors
+    header = grid.header(
+        "latency",
+        plan.loads,
+        wall_s,
+        tick_ms=tick_ms,
+        emulate_runs=emulate_runs if emulate else 0,
+        errors=errors,
+    )
     (out / "REPORT.md").write_text(lr.report(rows, header, figures))
     print(json.dumps({"out": str(out), "wall_s": wall_s, "cells": len(rows),
                       "emulated": sum(len(r.emulated) for r in results),
