@@ -7,8 +7,8 @@ command as one parameter.
         act_lag: ActLagOpt = Timing.act_lag
 
     @grouped
-    def sim(runs: RunsOpt = 10, timing: TimingOptions = ...) -> None:
-        ...  # timing is a TimingOptions built from --obs-lag and --act-lag
+    def sim(*, runs: RunsOpt = 10, timing: TimingOptions) -> None:
+        ...  # timing: a TimingOptions of --obs-lag and --act-lag
 
 :func:`grouped` shows Typer the command with each group parameter replaced, in its place, by
 the group's fields (their names, ``Annotated`` options and defaults), and calls the command
@@ -58,10 +58,10 @@ def grouped(command: Callable) -> Callable:
             params += fields
         else:
             params.append(param.replace(kind=KEYWORD, annotation=annotation))
-    names = [p.name for p in params]
+    names = [p.name for p in params] + list(groups)
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
-        raise TypeError(f"{command.__name__}: options declared twice: {twice}")
+        raise TypeError(f"{command.__name__}: names given twice (options, groups): {twice}")
 
     @functools.wraps(command)
     def run(**values):

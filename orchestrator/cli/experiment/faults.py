@@ -29,7 +29,7 @@ def faults(
     kinds: Annotated[str, typer.Option(help=f"Fault kinds, of {','.join(fx.KINDS)}.")] = ",".join(
         fx.KINDS
     ),
-    loads: common.LoadModes,
+    modes: common.LoadModes,
     emulate: Annotated[
         bool,
         typer.Option(
@@ -44,8 +44,8 @@ def faults(
     plan = fx.FaultPlan(
         algorithms=choices.names(),
         selections=choices.rules(("max", "random")),
-        lambdas=loads.rates(),
-        static=loads.static,
+        lambdas=modes.rates(),
+        static=modes.static,
         kinds=common.names(kinds, tuple(fx.KINDS), "'--kinds'"),
         robots=grid.robots,
         runs=grid.runs,

@@ -35,7 +35,7 @@ class PaperPolicies(common.Policies):
 
 
 @dataclass(frozen=True)
-class PaperLoads(common.LoadModes):
+class PaperModes(common.LoadModes):
     lambdas: common.LambdasOpt = "10,20"
 
 
@@ -51,7 +51,7 @@ def paper(
     noises: Annotated[
         str, typer.Option(help="Noise levels (std of S, eq. 11).")
     ] = "0,0.005,0.05,0.2",
-    loads: PaperLoads,
+    modes: PaperModes,
     faults: FaultOptions,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the claims as one JSON object.")
@@ -65,8 +65,8 @@ def paper(
         algorithms=choices.names(),
         selections=choices.rules(ex.SELECTIONS),
         noises=common.numbers(noises, "'--noises'"),
-        lambdas=loads.rates(),
-        static=loads.static,
+        lambdas=modes.rates(),
+        static=modes.static,
         robots=grid.robots,
         runs=grid.runs,
         seed=grid.seed,
