@@ -9,41 +9,18 @@ recomputed afterwards. Pure numpy.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
 from swarm.environment.model import streams
 from swarm.environment.model.streams import Purpose
 
 
-@dataclass(frozen=True)
-class FaultParams:
-    delay_ms: float = 0.0  # mean delivery delay of each message
-    jitter_ms: float = 0.0  # delay uniform in [mean - jitter, mean + jitter], floored at 0
-    duplicate: float = 0.0  # probability that a choice is sent twice
-
-    def __post_init__(self) -> None:
-        for name in ("delay_ms", "jitter_ms"):
-            value = getattr(self, name)
-            if not 0 <= value <= 3_600_000:
-                raise ValueError(f"{name!r} must be in [0, 3600000] ms: {value}")
-        if not (math.isfinite(self.duplicate) and 0 <= self.duplicate < 1):
-            raise ValueError(f"'duplicate' must be a probability in [0, 1): {self.duplicate}")
-
-    @classmethod
-    def from_dict(cls, data: dict) -> FaultParams:
-        """From a welcome's ``injection`` map; ValueError or TypeError for anything unusable."""
-        if not isinstance(data, dict):
-            raise TypeError(f"injection must be a map: {data!r:.60}")
-        return cls(**{k: float(data.get(k, 0.0)) for k in ("delay_ms", "jitter_ms", "duplicate")})
-
-
 class Injector:
-    """The faults one robot injects on its own link."""
+    """The faults one robot injects on its own link, as its welcome's ``injection`` says
+    (``params``: ``delay_ms``, ``jitter_ms``, ``duplicate``, checked there:
+    swarm.environment.wire.terms.InjectionTerms)."""
 
-    def __init__(self, params: FaultParams, seed: int, robot: int) -> None:
+    def __init__(self, params, seed: int, robot: int) -> None:
         self.params = params
         ids = np.array([robot])
         self._keys = {
@@ -71,12 +48,12 @@ LOSS_SILENCE = 1000  # ticks: far beyond any loss run a model of loss would draw
 
 
 def silence(model) -> int:
-    """The longest run of ticks the fault schedule may send this robot nothing, plus one:
-    an observation further ahead than that is forged or garbled (and, believed, would make
-    the robot ignore every real one until the forged tick). Raises on a malformed model."""
-    if not isinstance(model, dict):
-        raise TypeError(f"faults must be a map: {model!r:.60}")
-    gap = 1 + (LOSS_SILENCE if model.get("loss") else 0)
-    for part in model.get("partitions") or ():
-        gap += int(part["end"]) - int(part["start"])
+    """The longest run of ticks the fault schedule ``model`` (its ``loss`` and
+    ``partitions``, each ``start`` to ``end``: a welcome's checked ``faults``) may send
+    this robot nothing, plus one: an observation further ahead than that is forged or
+    garbled (and, believed, would make the robot ignore every real one until the forged
+    tick)."""
+    gap = 1 + (LOSS_SILENCE if model.loss else 0)
+    for part in model.partitions:
+        gap += part.end - part.start
     return min(gap, 10**6)

@@ -6,13 +6,6 @@ change and wakes the robot's loop through a session-local alarm) and answers
 the robot's questions: has the environment been gone longer than ``give_up_s``,
 did it come back (say hello again: a rejoin), and which runs *can* be seen when
 ours cannot (a wrong ``--run-id``). Zenoh and the standard library only.
-
-Exit codes of a robot process (``swarm.robot.process.run_robot``): 0 the run ended
-normally (the environment said stop), 3 no Zenoh router reachable, 4 refused by
-the environment, 5 no environment (a wrong run id, none within the join timeout,
-gone longer than ``--give-up-s``, or a run that never started: ``abort``), 6 it
-cannot run the run's policy, 75 crashed by the fault schedule to be restarted
-(its launcher starts it again), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -27,9 +20,6 @@ from swarm.environment.bus.alarm import Alarm
 from swarm.environment.wire import protocol as wire
 
 LOOK_S = 1.5  # how long a robot waits for its environment's token before looking around
-EXIT_OK, EXIT_NO_BUS, EXIT_REFUSED, EXIT_NO_ENV, EXIT_INTERRUPTED = 0, 3, 4, 5, 130
-EXIT_POLICY = 6  # it cannot run the run's policy (a plugin missing on its host, say)
-CRASHED_TO_RESTART = 75  # an injected crash (K@T+D) its launcher restarts
 
 
 class NoEnvironment(Exception):

@@ -2,20 +2,30 @@
 
 ``run_robot`` opens the session (a client of the environment's hub), runs
 :class:`swarm.robot.node.RobotNode` until the run ends, and turns how it ended into
-the exit code of ``swarm.robot.link`` (and one line saying why). Ctrl-C and SIGTERM
-unwind it cleanly; nothing is left open.
+its exit code (and one line saying why). Ctrl-C and SIGTERM unwind it cleanly;
+nothing is left open, but for an injected crash, which leaves as a real one would.
+
+Exit codes: 0 the run ended normally (the environment said stop), 3 no Zenoh router
+reachable, 4 refused by the environment, 5 no environment (a wrong run id, none within
+the join timeout, gone longer than ``--give-up-s``, or a run that never started:
+``abort``), 6 it cannot run the run's policy, 75 crashed by the fault schedule to be
+restarted (its launcher starts it again), 130 interrupted.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
 from swarm.environment.bus import session as bus
 from swarm.environment.security import pki
-from swarm.robot import link
 from swarm.robot.link import NoEnvironment
-from swarm.robot.node import GIVE_UP_S, JOIN_TIMEOUT_S, Refused, RobotNode
+from swarm.robot.node import GIVE_UP_S, JOIN_TIMEOUT_S, Crashed, Refused, RobotNode
+
+EXIT_OK, EXIT_NO_BUS, EXIT_REFUSED, EXIT_NO_ENV, EXIT_INTERRUPTED = 0, 3, 4, 5, 130
+EXIT_POLICY = 6  # it cannot run the run's policy (a plugin missing on its host, say)
+CRASHED_TO_RESTART = 75  # an injected crash (K@T+D) its launcher restarts
 
 
 class Stop(BaseException):
@@ -37,7 +47,7 @@ def run_robot(
     restore: bool = False,
     report=None,
 ) -> int:
-    """The whole life of one robot process; returns its exit code (``swarm.robot.link``: 0 a
+    """The whole life of one robot process; returns its exit code (above: 0 a
     normal end of run, 3 no bus, 4 refused, 5 no environment, 6 it cannot run the policy,
     75 an injected crash its launcher restarts, 130 interrupted). ``tls``: its certificate,
     for a secure run; ``state_dir``: where it keeps its state for a crash restart, and
@@ -69,18 +79,20 @@ def run_robot(
         )  # fmt: skip
         node.run()
         if node.refused is not None:  # said on stderr already
-            return say(link.EXIT_POLICY, "")
+            return say(EXIT_POLICY, "")
         if node.aborted is not None:
-            return say(link.EXIT_NO_ENV, f"the environment ended the run: {node.aborted}")
-        return say(link.EXIT_OK, "")
+            return say(EXIT_NO_ENV, f"the environment ended the run: {node.aborted}")
+        return say(EXIT_OK, "")
+    except Crashed:  # killed by the fault schedule, to come back: no goodbye, no cleanup
+        os._exit(CRASHED_TO_RESTART)
     except Stop:
-        return say(link.EXIT_INTERRUPTED, "")
+        return say(EXIT_INTERRUPTED, "")
     except Refused as err:
-        return say(link.EXIT_REFUSED, f"the environment refused it: {err}")
+        return say(EXIT_REFUSED, f"the environment refused it: {err}")
     except NoEnvironment as err:
-        return say(link.EXIT_NO_ENV, str(err))
+        return say(EXIT_NO_ENV, str(err))
     except bus.BusError as err:
-        return say(link.EXIT_NO_BUS, str(err))
+        return say(EXIT_NO_BUS, str(err))
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)

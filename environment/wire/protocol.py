@@ -32,18 +32,19 @@ from swarm.environment.wire.keys import robot_key as robot_key
 from swarm.environment.wire.keys import run_of_env_key as run_of_env_key
 from swarm.environment.wire.keys import to_robot_key as to_robot_key
 from swarm.environment.wire.keys import topic_key as topic_key
+from swarm.environment.wire.schema import MAX_DELAY_MS as MAX_DELAY_MS
 from swarm.environment.wire.schema import MAX_TASKS as MAX_TASKS
 from swarm.environment.wire.schema import MAX_TEXT as MAX_TEXT
+from swarm.environment.wire.schema import MAX_TICK as MAX_TICK
 from swarm.environment.wire.schema import AnyMap, Bool, Field, Float, Int, Map, Numbers, Text
 from swarm.environment.wire.schema import Limits as Limits
 from swarm.environment.wire.schema import ProtocolError as ProtocolError
+from swarm.environment.wire.terms import Terms as Terms
 
 VERSION = 3  # 2: every field checked, the process nonce, the policy contract's feedback;
 # 3: hello's address, rejoin and restart; control's rejoin and abort; kill's restart_after
 MAX_PAYLOAD = 64 * 1024  # bytes: larger payloads are refused (and counted) before decoding
 HUB_DROP_BYTES = 1 << 20  # and the hub's Zenoh low_pass_filter drops these unseen
-MAX_TICK = 2**62
-MAX_DELAY_MS = 3_600_000.0
 _UNPACK_LIMITS = dict(
     max_str_len=MAX_PAYLOAD, max_bin_len=MAX_PAYLOAD, max_array_len=4 * MAX_TASKS, max_map_len=64
 )
@@ -201,7 +202,12 @@ class Welcome(Message):
     robot: int
     tick: int
     nonce: int
-    config: dict
+    config: dict  # the run's terms as a plain map: read them with terms()
+
+    def terms(self) -> Terms:
+        """The run's terms in ``config``, checked in full (swarm.environment.wire.terms);
+        ProtocolError for terms a robot cannot take."""
+        return Terms.decode(self.config)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 MAX_TEXT = 256  # characters of any text field
 MAX_TASKS = 1024
+MAX_TICK = 2**62
+MAX_DELAY_MS = 3_600_000.0
 
 
 class ProtocolError(ValueError):
@@ -147,6 +149,60 @@ class Map(Field):
         if unknown:
             raise ProtocolError(f"field {name!r} has unknown keys {unknown!r:.80}", "unknown_key")
         return {k: self.fields[k].check(f"{name}.{k}", v, limits) for k, v in value.items()}
+
+
+class Maybe(Field):
+    """None, or what ``field`` accepts."""
+
+    def __init__(self, field: Field) -> None:
+        self.field = field
+
+    def check(self, name, value, limits):
+        return None if value is None else self.field.check(name, value, limits)
+
+
+class ListOf(Field):
+    """A list of what ``field`` accepts, as a tuple: ``min_len`` to ``max_len`` items, or
+    one per task (``per_task``, when the receiver knows the task count)."""
+
+    def __init__(
+        self, field: Field, min_len: int = 0, max_len: int = MAX_TASKS, per_task: bool = False
+    ) -> None:
+        self.field, self.min_len, self.max_len, self.per_task = field, min_len, max_len, per_task
+
+    def check(self, name, value, limits):
+        if not isinstance(value, list | tuple):  # a tuple: terms made in this process
+            raise ProtocolError(f"field {name!r} must be a list: {value!r:.60}", "wrong_type")
+        want = limits.n_tasks if self.per_task else None
+        if (want is not None and len(value) != want) or not (
+            self.min_len <= len(value) <= self.max_len
+        ):
+            expected = want if want is not None else f"{self.min_len}..{self.max_len}"
+            raise ProtocolError(
+                f"field {name!r} has {len(value)} items, expected {expected}", "wrong_length"
+            )
+        return tuple(self.field.check(f"{name}[{i}]", v, limits) for i, v in enumerate(value))
+
+
+class Record(Field):
+    """A map with known keys only, each checked by its own field schema, made into ``cls``
+    (a dataclass): the keys in ``required`` must be there, the others take its defaults."""
+
+    def __init__(self, cls: type, fields: dict[str, Field], required: tuple[str, ...] = ()) -> None:
+        self.cls, self.fields, self.required = cls, fields, required
+
+    def check(self, name, value, limits):
+        if not isinstance(value, dict):
+            raise ProtocolError(f"field {name!r} must be a map: {value!r:.60}", "wrong_type")
+        unknown = [k for k in value if k not in self.fields]
+        if unknown:
+            raise ProtocolError(f"field {name!r} has unknown keys {unknown!r:.80}", "unknown_key")
+        missing = [k for k in self.required if k not in value]
+        if missing:
+            raise ProtocolError(f"field {name!r} lacks {', '.join(missing)}", "missing_field")
+        return self.cls(
+            **{k: self.fields[k].check(f"{name}.{k}", v, limits) for k, v in value.items()}
+        )
 
 
 class AnyMap(Field):

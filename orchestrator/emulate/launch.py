@@ -132,7 +132,7 @@ class RobotFleet:
 
     def revive(self) -> list[int]:
         """Start again every robot whose injected crash is one to come back from."""
-        from swarm.robot.link import CRASHED_TO_RESTART
+        from swarm.robot.process import CRASHED_TO_RESTART
 
         due = [r for r, p in self.processes.items() if p.exitcode == CRASHED_TO_RESTART]
         if due:

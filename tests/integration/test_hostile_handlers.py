@@ -111,16 +111,16 @@ def test_the_environment_steps_on_after_anything(hub):
 def robot(hub):
     node, client = hub
     robot = robot_node.RobotNode(client, RUN, 1)
-    robot.nonce = NONCE  # the nonce the strategies use, so that some messages are for it
-    welcome = wire.Welcome(1, 7, robot.nonce, RunConfig().to_dict() | {"faults": {}})
+    robot.run_state.nonce = NONCE  # the strategies' nonce, so that some messages are for it
+    welcome = wire.Welcome(1, 7, robot.run_state.nonce, RunConfig().to_dict() | {"faults": {}})
     robot._welcome(welcome)
-    assert robot.params is not None
+    assert robot.run_state.params is not None
     robot.decided, act = [], robot._act  # count decisions: a rejoin may move last_tick back
 
     def counted_act(obs, delay_ms):
-        before = robot.last_tick
+        before = robot.run_state.last_tick
         act(obs, delay_ms)
-        if robot.last_tick != before:
+        if robot.run_state.last_tick != before:
             robot.decided.append(obs.tick)
 
     robot._act = counted_act
@@ -145,11 +145,13 @@ def test_the_robot_handlers_never_raise(robot, messages, kills):
         try:
             robot._dispatch(Sample(key, payload))
         except robot_node.Refused:  # the one way out: a refusal of this very process
-            refuse = wire.Refuse.decode(payload, robot.limits)
-            assert key.endswith("/refuse") and (refuse.robot, refuse.nonce) == (1, robot.nonce)
+            run = robot.run_state
+            refuse = wire.Refuse.decode(payload, run.limits)
+            assert key.endswith("/refuse") and (refuse.robot, refuse.nonce) == (1, run.nonce)
             continue
         if len(kills) > before:  # it killed itself: only on a valid kill that names it
-            assert key.endswith("/kill") and wire.Kill.decode(payload, robot.limits).robot == 1
+            assert key.endswith("/kill")
+            assert wire.Kill.decode(payload, robot.run_state.limits).robot == 1
 
 
 @pytest.fixture(scope="module")
