@@ -53,6 +53,8 @@ PURE_CORE = tuple(f"{ENV}.model.{m}" for m in (
     "swarm.robot.policy",
     "swarm.robot.selection",
     "swarm.robot.testbed",
+    "swarm.robot.gate",
+    "swarm.robot.step",
 )  # fmt: skip
 IMPURE = ("zenoh", "msgpack", "mcap", "typer", "rich", "matplotlib", "orjson", "socket", "time")
 MAX_LINES = 400
