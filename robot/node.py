@@ -123,12 +123,12 @@ class RobotNode:
     def join(self) -> None:
         """Say hello until welcomed; NoEnvironment when the run's environment cannot be
         found (only other runs are visible, or nothing answers within the join timeout)."""
-        hello = self._hello(rejoin=False)
+        run, hello = self.run_state, self._hello(rejoin=False)
         started, looked = time.monotonic(), False
         # Polls rather than a timed drain: a timed wait would leave a helper thread handing
         # over every later message (one thread switch more per tick; see swarm.environment.bus.session).
         next_hello = 0.0
-        while self.run_state.spec is None and not self.stopped:
+        while run.spec is None and not self.stopped:
             now = time.monotonic()
             if now >= next_hello:
                 self.pub_hello.put(hello)
@@ -140,11 +140,7 @@ class RobotNode:
                 wrong = self.link.wrong_run(self.connect)
                 if wrong is not None:
                     raise wrong
-            if (
-                now >= self.run_state.join_deadline
-                and self.run_state.spec is None
-                and not self.stopped
-            ):
+            if now >= run.join_deadline and run.spec is None and not self.stopped:
                 raise NoEnvironment(self.link.no_answer(self.connect, self.join_timeout_s))
             time.sleep(JOIN_POLL_S)
 
@@ -262,11 +258,8 @@ class RobotNode:
         why = (str(err) if known else f"{type(err).__name__}: {err}")[:500]
         print(f"robot {self.robot}: cannot run policy {name!r}: {why}; leaving", file=sys.stderr)
         self.refused = why
-        run = self.run_state
-        report = wire.Report(
-            max(run.gate.heard, 0), self.robot, "policy", {"error": why}, run.nonce
-        )
-        self.pub_report.put(report.encode())
+        tick, nonce = max(self.run_state.gate.heard, 0), self.run_state.nonce
+        self.pub_report.put(wire.Report(tick, self.robot, "policy", {"error": why}, nonce).encode())
         self.stopped = True
 
     def _rewelcome(self, msg: wire.Welcome, terms: wire.Terms) -> None:

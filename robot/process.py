@@ -8,8 +8,8 @@ nothing is left open, but for an injected crash, which leaves as a real one woul
 Exit codes: 0 the run ended normally (the environment said stop), 3 no Zenoh router
 reachable, 4 refused by the environment, 5 no environment (a wrong run id, none within
 the join timeout, gone longer than ``--give-up-s``, or a run that never started:
-``abort``), 6 it cannot run the run's policy, 75 crashed by the fault schedule to be
-restarted (its launcher starts it again), 130 interrupted.
+``abort``), 6 it cannot run the run's policy (or take the welcome's terms), 75 crashed
+by the fault schedule to be restarted (its launcher starts it again), 130 interrupted.
 """
 
 from __future__ import annotations
