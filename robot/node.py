@@ -41,7 +41,7 @@ from swarm.robot.policy import RobotKeys
 from swarm.robot.registry import PolicySpec
 from swarm.robot.restart_state import StateFile
 from swarm.robot.run_state import RunState
-from swarm.robot.step import step
+from swarm.robot.step import learn, step
 
 HELLO_EVERY_S = 0.25
 JOIN_POLL_S = 0.005
@@ -149,11 +149,13 @@ class RobotNode:
         forgets this run and joins the next, as a robot new to it."""
         while True:
             self.join()
+            self._answer_ready()  # an observation that came with the welcome
             self.runs += 1
             while not (self.stopped or self.run_state.resetting):
                 for sample in bus.drain(self.inbox, self.run_state.held.wait_s()):
                     self._dispatch(sample)
                 self._release_due()
+                self._answer_ready()
                 self._keep_in_touch()
             if self.stopped:
                 return
@@ -191,7 +193,9 @@ class RobotNode:
                 believed, run.gate = run.gate.see(msg.tick)
                 if believed:
                     self._receive_obs(msg)
-        elif isinstance(msg, wire.Welcome):
+            return
+        self._answer_ready()  # what waited comes before what follows it (a stop, a kill)
+        if isinstance(msg, wire.Welcome):
             self._welcome(msg)
         elif isinstance(msg, wire.Refuse):
             if msg.nonce == run.nonce:
@@ -306,7 +310,35 @@ class RobotNode:
         if delay > 0:
             self.run_state.held.hold(delay, "obs", (obs, delay))
         else:
-            self._act(obs, 0.0)
+            self.run_state.ready.append((obs, 0.0))
+
+    def _answer_ready(self) -> None:
+        """Newest first: of the observations that waited together, learn from each one's
+        feedback in order and answer the newest only, so a robot that fell behind catches
+        up at once instead of answering a backlog (the environment counts the ones passed
+        over as superseded). One at a time, as in lockstep, it answers each."""
+        run = self.run_state
+        if not run.ready:
+            return
+        ready, run.ready = sorted(run.ready, key=lambda item: item[0].tick), []
+        newest = ready[-1][0].tick
+        for obs, _ in ready:
+            if run.last_tick < obs.tick < newest:
+                self._learn_only(obs)
+        self._act(*ready[-1])
+
+    def _learn_only(self, obs: wire.Obs) -> None:
+        run = self.run_state
+        run.last_tick, run.passed_over = obs.tick, run.passed_over + 1
+        try:
+            run.state, run.learned, warnings = learn(
+                run.spec.policy, run.spec.params, run.state, run.learned, obs
+            )
+        except Exception as err:  # the policy's own code: whatever it raises, leave cleanly
+            self._refuse(run.spec.name, err)
+            return
+        for text in warnings:
+            self._warn(text)
 
     def _act(self, obs: wire.Obs, obs_delay_ms: float) -> None:
         """Apply the feedback carried by the observation, then decide (swarm.robot.step)."""
@@ -339,7 +371,7 @@ class RobotNode:
     def _release_due(self) -> None:
         for kind, item in self.run_state.held.due():
             if kind == "obs":
-                self._act(*item)
+                self.run_state.ready.append(item)
             else:
                 self.pub_choice.put(item.encode())
 

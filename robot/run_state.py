@@ -37,6 +37,9 @@ class RunState:
     gate: Gate = field(default_factory=Gate)  # which observations it believes
     held: DelayQueue = field(default_factory=DelayQueue)  # messages delayed by injection
     last_tick: int = -1  # the newest observation it answered
+    # observations due to be answered, taken in one go: it answers the newest (newest first)
+    ready: list = field(default_factory=list)
+    passed_over: int = 0  # observations it learned from but did not answer (a newer waited)
     learned: int = -1  # the newest feedback tick it learned from
     # once welcomed: the run's terms and what it runs them with
     terms: Terms | None = None

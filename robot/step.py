@@ -43,24 +43,32 @@ class Step:
     warnings: tuple[str, ...] = ()  # what it ignored, to say on stderr
 
 
+def learn(
+    policy: Policy, params: Any, state: np.ndarray, learned: int, obs: Observation
+) -> tuple[np.ndarray, int, tuple[str, ...]]:
+    """(state, newest feedback tick learned, warnings) after ``obs``'s feedback: learned if
+    it is newer than ``learned`` and keeps the rules. A robot with several observations
+    waiting learns from each in order and decides on the newest only (the policy's choice
+    reads its state, never writes it, so the state it decides with is the same)."""
+    if obs.feedback_tick <= learned:
+        return state, learned, ()
+    if not feedback_ok(obs, state.shape[-1]):
+        return state, learned, (f"ignored feedback out of range in obs {obs.tick}",)
+    fb = Feedback(
+        np.array([obs.feedback_performed]),
+        np.array([obs.feedback_task]),
+        np.array([obs.feedback_reward], dtype=np.int8),
+    )
+    return policy.learn(params, state, fb), obs.feedback_tick, ()
+
+
 def step(
     policy: Policy, params: Any, keys: RobotKeys, state: np.ndarray, learned: int, obs: Observation
 ) -> Step:
     """Learn from ``obs``'s feedback if it is newer than ``learned`` and keeps the rules,
     then choose on its loads (one per task, else no choice)."""
     n_tasks = state.shape[-1]
-    warnings = ()
-    if obs.feedback_tick > learned:
-        if feedback_ok(obs, n_tasks):
-            learned = obs.feedback_tick
-            fb = Feedback(
-                np.array([obs.feedback_performed]),
-                np.array([obs.feedback_task]),
-                np.array([obs.feedback_reward], dtype=np.int8),
-            )
-            state = policy.learn(params, state, fb)
-        else:
-            warnings = (f"ignored feedback out of range in obs {obs.tick}",)
+    state, learned, warnings = learn(policy, params, state, learned, obs)
     if len(obs.loads) != n_tasks:
         return Step(state, learned, None, (*warnings, f"ignored an obs of {len(obs.loads)} tasks"))
     stimulus = np.asarray(obs.loads, dtype=np.float64)[None, :]

@@ -15,6 +15,7 @@ class Counters:
     choices_in_time: int = 0
     choices_late: int = 0
     choices_dropped: int = 0
+    obs_superseded: int = 0  # observations a robot passed over for a newer one
     lost_obs: int = 0
     lost_choices: int = 0
     delayed: int = 0

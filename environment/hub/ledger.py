@@ -8,6 +8,7 @@ came in and closes it; everything about the bus, the log and who is a member sta
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,8 @@ from swarm.environment.model.commitments import Commitment, Commitments
 from swarm.environment.model.streams import Purpose
 from swarm.environment.model.timing import Timing
 from swarm.environment.model.world import WorldParams
+
+OWED_TICKS = 256  # observations a robot may owe before the oldest is forgotten (bounded)
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,7 @@ class Ledger:
         self.acked: dict[int, tuple[int, list]] = {}  # id -> (tick, state) of its last counted
         self.decided: dict[int, tuple[int, int]] = {}  # robot -> (tick, task) of its last choice
         self._choices: list[tuple[int, object, int | None]] = []  # (robot, msg, effect) of the tick
+        self.owed: dict[int, collections.deque] = {}  # robot -> observations it has to answer
 
     def open(self) -> None:
         """A new tick: the choices that come in from now on are its own."""
@@ -120,10 +124,28 @@ class Ledger:
     def cleared(self, tick: int) -> bool:
         return bool(world.is_cleared(self.world, self.loads, tick))
 
+    def owe(self, robots: set[int], seen: int) -> None:
+        """``robots`` were just sent the observation of ``seen``: each owes an answer."""
+        for robot in robots:
+            owed = self.owed.get(robot)
+            if owed is None:
+                owed = self.owed[robot] = collections.deque(maxlen=OWED_TICKS)
+            owed.append(seen)
+
+    def answer(self, robot: int, seen: int) -> int:
+        """A choice of ``robot`` on the observation of ``seen`` came in; returns how many it
+        owed from before ``seen`` and never answered: passed over for a newer one (a robot
+        answers the newest of what waited for it), superseded rather than lost."""
+        owed, passed = self.owed.get(robot), 0
+        while owed and owed[0] <= seen:
+            passed += owed.popleft() < seen
+        return passed
+
     def forget(self, robot: int) -> None:
-        """A robot left or crashed: no feedback owed, no commitment."""
+        """A robot left or crashed: no feedback owed, no commitment, no answer owed."""
         self.feedback.pop(robot, None)
         self.commits.forget(robot)
+        self.owed.pop(robot, None)
 
     def restore_for(self, robot: int) -> dict | None:
         """The tick and state of ``robot``'s last acknowledged choice (None if none)."""

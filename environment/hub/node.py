@@ -152,6 +152,8 @@ class EnvironmentNode:
             self.roster.report(robot, msg, self.tick)
 
     def _choice(self, robot: int, msg: wire.Choice) -> None:
+        for _ in range(self.ledger.answer(robot, msg.tick)):  # passed over for a newer one
+            self.counters.count("obs_superseded", robot)
         if self.faults.choice_lost(robot, msg.tick):  # lost on its way: counts for nothing
             if msg.tick == self.tick - self.ledger.timing.obs_lag:  # its answer to this tick
                 self.ledger.commits.unanswered(robot)  # (not a late copy of an older one)
@@ -232,6 +234,7 @@ class EnvironmentNode:
             tick, ids, stimulus, self.ledger.sent, self.ledger.feedback
         )
         self.ledger.commits.await_answers(sent)
+        self.ledger.owe(sent, tick - self.ledger.timing.obs_lag)
         self.flush_log()  # last tick's log, while the robots decide
         self._collect(deadline)
         return self._close(tick, arrived)

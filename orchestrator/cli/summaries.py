@@ -93,6 +93,7 @@ def print_up_summary(s: dict, title: str | None = None) -> None:
         "choices in time / late / dropped",
         f"{g('choices_in_time')} / {g('choices_late')} / {g('choices_dropped')}",
     )
+    table.add_row("observations passed over", g("obs_superseded"))
     table.add_row("lost (obs / choices)", f"{g('lost_obs')} / {g('lost_choices')}")
     table.add_row("delayed messages", g("delayed"))
     table.add_row("rejected messages", g("rejected"))

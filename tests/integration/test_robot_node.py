@@ -30,7 +30,7 @@ def hub():
             [
                 sys.executable,
                 "-m",
-                "robot",
+                "swarm.robot",
                 "--connect",
                 f"tcp/127.0.0.1:{port}",
                 "--run-id",
@@ -271,3 +271,32 @@ def test_a_robot_that_cannot_run_the_policy_says_so_and_leaves(hub, policy, need
     assert report.fault == "policy" and needle in report.detail["error"]
     assert proc.wait(10) == 6
     assert "robot 4: cannot run policy" in proc.stderr.read()
+
+
+def test_a_robot_that_fell_behind_answers_the_newest_and_learns_from_every_one(hub):
+    """Newest first: observations that waited together are each learned from, in order, and
+    only the newest is answered (a backlog is never answered one by one)."""
+    session, inbox, spawn = hub
+    proc = spawn(2)
+    _, hello = next_message(inbox, "hello")
+    row = [50.0, 10.0, 5.0, 80.0]
+    feedbacks = [(-1, -1, 0, -1), (0, 3, 0, 3), (1, 3, 0, 3), (2, 0, 0, -1)]
+    welcome(session, 2, hello)  # and at once the observations: they wait together
+    for tick, fb in enumerate(feedbacks):
+        payload = wire.Obs(tick, 2, row, *fb).encode()
+        session.put(wire.to_robot_key(RUN, 2, "obs"), payload)
+    choices = []
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and (not choices or choices[-1].tick < 3):
+        for sample in bus.drain(inbox, 0.2):
+            if wire.parse_robot_key(str(sample.key_expr))[1] == "choice":
+                choices.append(wire.Choice.decode(sample.payload.to_bytes()))
+    spec = PolicySpec.from_dict(CONFIG["policy"])
+    policy, params = spec.policy, spec.params
+    state = policy.initial_state(params, RobotKeys.make(42, np.array([2]), 4))
+    for _, task, _, performed in feedbacks[1:]:  # every feedback, learned once, in order
+        state = policy.learn(params, state, Feedback.of([performed], [task], [0]))
+    assert choices[-1].tick == 3 and choices[-1].state == state[0].tolist()
+    assert len(choices) < len(feedbacks)  # what waited was passed over, not answered
+    session.put(wire.to_robot_key(RUN, 2, "control"), wire.Control(2, "stop", "test").encode())
+    assert proc.wait(10) == 0

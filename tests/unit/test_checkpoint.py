@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from swarm.environment.hub import checkpoint
 from swarm.environment.hub.counters import Counters
@@ -117,3 +119,32 @@ def test_segments_are_named_in_order_without_gaps(tmp_path):
     (tmp_path / "lab1.r1.mcap").write_bytes(b"")
     (tmp_path / "lab1.r3.mcap").write_bytes(b"")  # after a gap: not part of the run
     assert segments.segment_paths(tmp_path, "lab1") == [tmp_path / "lab1.mcap", tmp_path / "lab1.r1.mcap"]  # fmt: skip
+
+
+@given(st.lists(st.tuples(st.booleans(), st.integers(0, 3)), max_size=60))
+def test_observations_passed_over_are_counted_once_as_superseded(events):
+    """A robot sent the observation of each tick answers some of them (the newest of what
+    waited): every observation before an answer that it never answered is superseded."""
+    ledger = _Hub().ledger
+    passed, owed = 0, []
+    for seen, (send, skip) in enumerate(events):
+        if send:
+            ledger.owe({1}, seen)
+            owed.append(seen)
+        if skip == 0 and owed:  # answer the newest owed
+            newest = owed[-1]
+            passed += ledger.answer(1, newest)
+            owed = []
+    sent = sum(send for send, _ in events)
+    assert passed == sent - len(owed) - _answers(events)  # every one answered or passed over
+    ledger.forget(1)
+    assert ledger.answer(1, len(events)) == 0  # a robot that left owes nothing
+
+
+def _answers(events) -> int:
+    owed, n = 0, 0
+    for send, skip in events:
+        owed += send
+        if skip == 0 and owed:
+            n, owed = n + 1, 0
+    return n
