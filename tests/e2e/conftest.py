@@ -159,3 +159,17 @@ def swarm(tmp_path):
     s = Swarm(tmp_path)
     yield s
     s.kill_all()
+
+
+def fresh_venv(root: Path, parent_site: str, *, its_pth_files: bool) -> Path:
+    """A new virtualenv at ``root`` (no pip of its own) that sees the packages of the
+    running one's site-packages ``parent_site``: with ``its_pth_files``, that directory's
+    .pth files run too (the editable swarm is visible), else it is a plain path (only the
+    dependencies are). Returns its python."""
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True)
+    python = root / "bin" / "python"
+    code = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+    site = subprocess.run([python, "-c", code], check=True, capture_output=True, text=True)
+    line = f"import site; site.addsitedir({parent_site!r})" if its_pth_files else parent_site
+    Path(site.stdout.strip(), "_swarm_parent.pth").write_text(line + "\n")
+    return python

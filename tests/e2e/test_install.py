@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.e2e.conftest import Swarm
+from tests.e2e.conftest import Swarm, fresh_venv
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
@@ -59,15 +59,7 @@ def test_the_wheel_installs_one_top_level_package_holding_every_module(wheel):
 def installed(wheel, tmp_path_factory) -> Path:
     """A fresh venv with the wheel installed (no dependencies of its own); its root."""
     root = tmp_path_factory.mktemp("wheel-venv")
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True)
-    python = root / "bin" / "python"
-    site = subprocess.run(
-        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout.strip()
-    Path(site, "_swarm_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    python = fresh_venv(root, sysconfig.get_paths()["purelib"], its_pth_files=False)
     pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q"]
     done = subprocess.run(
         [*pip, "--no-deps", "--no-index", str(wheel)], capture_output=True, text=True, timeout=300

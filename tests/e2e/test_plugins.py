@@ -24,7 +24,7 @@ import pytest
 from swarm.environment.bus import session as bus
 from swarm.orchestrator.analysis.logread import iter_messages, read_metadata
 from swarm.robot.registry import REGISTRY
-from tests.e2e.conftest import Swarm
+from tests.e2e.conftest import Swarm, fresh_venv
 
 pytestmark = pytest.mark.slow
 PLUGIN = Path(__file__).resolve().parents[1] / "plugins" / "swarm_example_policy"
@@ -35,16 +35,8 @@ MODEL = ["--robots", "6", "--loads", "30,20,10,40", "--noise", "0.2", "--seed", 
 def venv(tmp_path_factory) -> Path:
     """A fresh virtualenv with the example plug-in pip-installed; its python."""
     root = tmp_path_factory.mktemp("plugin-venv")
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(root)], check=True)
-    python = root / "bin" / "python"
-    site = subprocess.run(
-        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout.strip()
     parent = sysconfig.get_paths()["purelib"]  # swarm (editable) and its dependencies
-    Path(site, "_swarm_parent.pth").write_text(f"import site; site.addsitedir({parent!r})\n")
+    python = fresh_venv(root, parent, its_pth_files=True)
     source = shutil.copytree(PLUGIN, root / "src")  # the build leaves its files there, not here
     pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "-q"]
     flags = ["--no-deps", "--no-index", "--no-build-isolation", str(source)]
