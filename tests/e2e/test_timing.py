@@ -4,6 +4,8 @@ model both backends share, through the real `swarm up` and its log."""
 from __future__ import annotations
 
 import itertools
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -158,3 +160,21 @@ def test_an_overloaded_host_says_so_and_its_decisions_stay_fresh(swarm, tmp_path
     assert np.percentile(ages, 95) <= 3, np.percentile(ages, [50, 95, 100])
     done = swarm.run("analyze", str(tmp_path / "logs" / "busy.mcap"))
     assert done.returncode == 0 and "did not keep the time asked" in done.stderr
+
+
+def test_beside_a_cpu_hog_no_backlog_builds(swarm, tmp_path):
+    """A busy loop takes one of the machine's cores for the whole run: the robots (a crash
+    schedule, --restart keep) still decide on fresh observations, and the run says whether
+    the machine kept the time asked, either way."""
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        summary = swarm.up_json(
+            *("--robots", "30", "--tick-ms", "20", "--max-ticks", "300", "--run-id", "hog"),
+            *("--crash", "3@100+50", "--restart", "keep", "--loads", ",".join(["100000"] * 4)),
+        )
+    finally:
+        hog.kill()
+        hog.wait(10)
+    assert summary["host"]["kept_up"] in (True, False) and summary["restarts"] == 3
+    ages = _decision_ages(tmp_path / "logs" / "hog.mcap")
+    assert np.percentile(ages, 95) <= 3, np.percentile(ages, [50, 95, 100])
