@@ -142,12 +142,17 @@ class Map(Field):
     def __init__(self, fields: dict[str, Field]) -> None:
         self.fields = fields
 
-    def check(self, name, value, limits):
+    def known(self, name, value) -> dict:
+        """``value`` if it is a map of known keys only; ProtocolError saying why not."""
         if not isinstance(value, dict):
             raise ProtocolError(f"field {name!r} must be a map: {value!r:.60}", "wrong_type")
         unknown = [k for k in value if k not in self.fields]
         if unknown:
             raise ProtocolError(f"field {name!r} has unknown keys {unknown!r:.80}", "unknown_key")
+        return value
+
+    def check(self, name, value, limits):
+        value = self.known(name, value)
         return {k: self.fields[k].check(f"{name}.{k}", v, limits) for k, v in value.items()}
 
 
@@ -184,19 +189,16 @@ class ListOf(Field):
         return tuple(self.field.check(f"{name}[{i}]", v, limits) for i, v in enumerate(value))
 
 
-class Record(Field):
+class Record(Map):
     """A map with known keys only, each checked by its own field schema, made into ``cls``
     (a dataclass): the keys in ``required`` must be there, the others take its defaults."""
 
     def __init__(self, cls: type, fields: dict[str, Field], required: tuple[str, ...] = ()) -> None:
-        self.cls, self.fields, self.required = cls, fields, required
+        super().__init__(fields)
+        self.cls, self.required = cls, required
 
     def check(self, name, value, limits):
-        if not isinstance(value, dict):
-            raise ProtocolError(f"field {name!r} must be a map: {value!r:.60}", "wrong_type")
-        unknown = [k for k in value if k not in self.fields]
-        if unknown:
-            raise ProtocolError(f"field {name!r} has unknown keys {unknown!r:.80}", "unknown_key")
+        value = self.known(name, value)
         missing = [k for k in self.required if k not in value]
         if missing:
             raise ProtocolError(f"field {name!r} lacks {', '.join(missing)}", "missing_field")
