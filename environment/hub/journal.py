@@ -15,6 +15,7 @@ from swarm.environment.bus import session as bus
 from swarm.environment.bus.owner import Owner
 from swarm.environment.log import records
 from swarm.environment.log.digest import SUMMARY
+from swarm.environment.log.offload import OffloadedRecorder
 from swarm.environment.log.recorder import Recorder
 from swarm.environment.wire import protocol as wire
 
@@ -22,7 +23,14 @@ STATUS_EVERY_S = 0.125  # watchers draw from the status alone, not every /world
 
 
 class Journal:
-    def __init__(self, session, run_id: str, recorder: Recorder, state_name: str, n_tasks: int):
+    def __init__(
+        self,
+        session,
+        run_id: str,
+        recorder: Recorder | OffloadedRecorder,
+        state_name: str,
+        n_tasks: int,
+    ):
         self.recorder, self.state_name, self.n_tasks = recorder, state_name, n_tasks
         # to watchers: never blocks the hub on a watcher's dead link (the log is the record)
         self._owner = owner = Owner()
@@ -30,7 +38,6 @@ class Journal:
         self.pub_status = owner.own(bus.declare_hub_publisher(session, wire.topic_key(run_id, "status")))  # fmt: skip
         self._status_at = 0.0
         self._queued: list[tuple[str, dict, int]] = []
-        self._topics: dict[int, tuple[str, str, str]] = {}  # robot -> its obs, state, choice
         self._faults = False  # a fault record is queued
 
     def record(self, topic: str, body: dict) -> None:
@@ -43,20 +50,11 @@ class Journal:
 
     def decision(self, robot: int, tick: int, task: int, state, sent, **flags) -> None:
         """A robot's decision for ``tick``: the observation it answered (``sent``, if still
-        known), the state it decided with (if well formed) and its choice with ``flags``."""
-        topics = self._topics.get(robot)
-        if topics is None:
-            topics = self._topics[robot] = tuple(
-                records.robot_topic(robot, kind) for kind in ("obs", "state", "choice")
-            )
-        now, queued = time.time_ns(), self._queued
-        if sent is not None:
-            row, (fb_tick, credited, reward, performed) = sent
-            fb = {"performed": performed, "credited": credited, "reward": reward}
-            queued.append((topics[0], records.obs(tick, row, feedback_tick=fb_tick, **fb), now))
-        if isinstance(state, list) and len(state) == self.n_tasks:
-            queued.append((topics[1], records.state(tick, self.state_name, state), now))
-        queued.append((topics[2], records.choice(tick, task, **flags), now))
+        known), the state it decided with (if well formed) and its choice with ``flags``;
+        queued compact, made into its three records by the log writer (records.expand)."""
+        values = state if isinstance(state, list) and len(state) == self.n_tasks else None
+        body = (robot, tick, task, values, sent, self.state_name, flags)
+        self._queued.append((records.DECISION, body, time.time_ns()))
 
     def flush(self) -> None:
         if not self._queued:

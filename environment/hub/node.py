@@ -38,6 +38,7 @@ from swarm.environment.hub.numerics_check import NumericsCheck
 from swarm.environment.hub.outbox import Outbox
 from swarm.environment.hub.roster import Roster
 from swarm.environment.log import records
+from swarm.environment.log.offload import OffloadedRecorder
 from swarm.environment.log.recorder import Recorder
 from swarm.environment.model.faults import FaultModel
 from swarm.environment.model.ids import format_ids
@@ -58,7 +59,7 @@ class EnvironmentNode:
         run_id: str,
         config: dict,
         emu: Emulation,
-        recorder: Recorder,
+        recorder: Recorder | OffloadedRecorder,
         signer=None,
         resume: dict | None = None,
         entities: HubEntities | None = None,

@@ -31,7 +31,7 @@ from swarm.environment.hub.emulation import Emulation
 from swarm.environment.hub.entities import HubEntities
 from swarm.environment.hub.node import EnvironmentNode
 from swarm.environment.hub.standing import hand_over
-from swarm.environment.log.recorder import Recorder
+from swarm.environment.log.offload import OffloadedRecorder
 from swarm.environment.security import pki
 from swarm.environment.security.acl import run_policy
 from swarm.environment.wire import protocol as wire
@@ -102,7 +102,7 @@ def main_loop(
         for k, run in enumerate(runs):
             last = k == len(runs) - 1
             with (
-                Recorder(run["log"], metadata=signed(run["metadata"], tls)) as recorder,
+                OffloadedRecorder(run["log"], metadata=signed(run["metadata"], tls)) as recorder,
                 EnvironmentNode(
                     session, run_id, run["config"], emu, recorder, signer=tls,
                     resume=resume if k == 0 else None, entities=entities,

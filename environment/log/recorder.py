@@ -1,9 +1,11 @@
 """The MCAP writer for run logs: one file per run, JSON messages under JSON Schemas.
 
 Holds `Recorder` and the log contract's schemas (topics, schema names, fields), so
-Foxglove opens a run log as it is. Imports no Zenoh and no numpy, and does no model
-logic: callers hand it plain dicts (numpy scalars and arrays are converted through
-their ``tolist()``) with the times they want recorded.
+Foxglove opens a run log as it is. Imports no Zenoh, and does no model logic: callers
+hand it plain dicts (numpy scalars and arrays are converted through their ``tolist()``),
+or the hub's compact decisions (made into records by swarm.environment.log.records.expand),
+with the times they want recorded. The hub's recorder runs in a process of its own
+(swarm.environment.log.offload).
 
 Crash safety: a daemon thread finishes the open chunk and flushes it to the OS at
 least every ``flush_s`` seconds, so a SIGKILLed run loses at most that much; the
@@ -25,6 +27,7 @@ from mcap.writer import CompressionType, Writer
 
 from swarm.environment.log.digest import SUMMARY, LogDigest
 from swarm.environment.log.mcap_append import MessageAppender
+from swarm.environment.log.records import expand
 
 _INT, _NUM, _BOOL = {"type": "integer"}, {"type": "number"}, {"type": "boolean"}
 _INTS, _NUMS = {"type": "array", "items": _INT}, {"type": "array", "items": _NUM}
@@ -253,18 +256,21 @@ class Recorder:
 
     def write_many(self, records) -> None:
         """``write(topic, message, log_time_ns=t)`` for each ``(topic, message, t)`` in
-        order, taking the lock once (the environment's journal writes a tick's worth)."""
+        order, taking the lock once (the environment's journal writes a tick's worth). A
+        queued decision is made into its records first (records.expand); a message given
+        as bytes is taken as encoded already (swarm.environment.log.offload)."""
         if self._closed:
             raise ValueError(f"recorder for {self.path} is closed; open a new Recorder")
         channel_ids = self._channel_ids
         encoded: list[tuple[str, int, int, bytes]] = []
-        for topic, message, log_time_ns in records:
+        for topic, message, log_time_ns in expand(records):
             channel_id = channel_ids.get(topic)
             if channel_id is None:  # its channel record goes after the messages before it
                 self._add_encoded(encoded)
                 encoded = []
                 channel_id = self._channel(topic, None)
-            encoded.append((topic, channel_id, log_time_ns, _encode(message)))
+            data = message if type(message) is bytes else _encode(message)
+            encoded.append((topic, channel_id, log_time_ns, data))
         self._add_encoded(encoded)
 
     def _add_encoded(self, encoded: list[tuple[str, int, int, bytes]]) -> None:

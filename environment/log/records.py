@@ -10,6 +10,7 @@ import numpy as np
 
 WORLD = "/world"
 FAULT = "/fault"
+DECISION = ""  # not a topic: a queued decision, three records once expanded (see expand)
 
 
 def robot_topic(robot: int, kind: str) -> str:
@@ -84,3 +85,33 @@ def fault(tick, kind: str, robot=None, detail: dict | None = None) -> dict:
         "robot": None if robot is None else int(robot),
         "detail": detail or {},
     }
+
+
+def decision(robot, tick, task, values, sent, state_name: str, flags: dict) -> list:
+    """A robot's decision for ``tick`` as the log has it, ``[(topic, body), ...]``: the
+    observation it answered (``sent``: ``(loads, (feedback_tick, credited, reward,
+    performed))``, if still known), the state it decided with (``values``; None: not well
+    formed) and
+    its choice with ``flags``."""
+    out = []
+    if sent is not None:
+        row, (fb_tick, credited, reward, performed) = sent
+        fb = {"performed": performed, "credited": credited, "reward": reward}
+        out.append((robot_topic(robot, "obs"), obs(tick, row, feedback_tick=fb_tick, **fb)))
+    if values is not None:
+        out.append((robot_topic(robot, "state"), state(tick, state_name, values)))
+    out.append((robot_topic(robot, "choice"), choice(tick, task, **flags)))
+    return out
+
+
+def expand(items):
+    """``(topic, body, log_time_ns)`` for each queued item, in order: a record as it is, a
+    decision (topic :data:`DECISION`, body the arguments of :func:`decision`) as its
+    records. The hub queues a decision in this compact form, and the log writer expands
+    it (swarm.environment.log.offload): the same records, made off the hub's tick."""
+    for topic, body, log_time_ns in items:
+        if topic == DECISION:
+            for each, record in decision(*body):
+                yield each, record, log_time_ns
+        else:
+            yield topic, body, log_time_ns
