@@ -6,9 +6,11 @@ sends the observations and closes the tick. :class:`OffloadedRecorder` has the
 :class:`~swarm.environment.log.recorder.Recorder` interface the hub uses (``write``,
 ``write_many``, ``add_metadata``, ``digest``, ``close``) and hands each call, packed
 with msgpack, to a writer process (``python -m swarm.environment.log.offload PATH``)
-that runs a real Recorder: the same file, byte for byte, but for the times it stamps
+that runs a real Recorder: the same messages and metadata
 (tests/integration/test_log_offload.py). The hub pays one ``packb`` and one pipe
-write per tick; decisions travel compact (swarm.environment.log.records.expand).
+write per tick; decisions travel compact (swarm.environment.log.records.expand). The
+writer reads the pipe ``BATCH_S`` apart, so a tick's write wakes no process, and it
+encodes several ticks at once.
 
 - **Bounded, nothing lost**: the pipe holds at most ``PIPE_BYTES``; a writer that falls
   behind blocks the hub's next write (the run slows down, and its host verdict says so),
@@ -36,12 +38,14 @@ import signal
 import struct
 import subprocess
 import sys
+import time
 
 import msgpack
 
 from swarm.environment.log.records import DECISION, expand
 
 PIPE_BYTES = 1 << 20  # what the pipe holds before the hub waits for the writer
+BATCH_S = 0.05  # the writer's pause between two reads of the pipe
 _F_SETPIPE_SZ = 1031  # Linux fcntl
 _LENGTH = struct.Struct("<I")
 _ERRORS = (OSError, ValueError, TypeError)  # what the recorder raises, raised again in the hub
@@ -214,15 +218,17 @@ def _records_in(body) -> int:
 # --- the writer process ----------------------------------------------------------------
 
 
-def serve(path: str, requests, replies) -> int:
-    """Run a Recorder on ``path`` for the frames read from ``requests`` (binary streams);
-    answer on ``replies``. Ends at ``close`` or at the end of ``requests``."""
+def serve(path: str, requests: int, replies) -> int:
+    """Run a Recorder on ``path`` for the frames read from the pipe ``requests`` (a file
+    descriptor); answer on ``replies`` (a binary stream). Ends at ``close`` or at the end of
+    ``requests``. Between two reads it sleeps ``BATCH_S``: the hub's writes then wake no one,
+    and each read takes several ticks' frames at once."""
     from swarm.environment.log.recorder import Recorder
 
-    first = _read_frame(requests)
+    frames = _Frames(requests)
+    first = frames.next()
     if first is None:
         return 0
-    recorder = None
     error = None
 
     def answer(status, value) -> None:
@@ -236,7 +242,7 @@ def serve(path: str, requests, replies) -> int:
         return 1
     answer("ok", None)
     try:
-        while (frame := _read_frame(requests)) is not None:
+        while (frame := frames.next()) is not None:
             op = frame[0]
             if op in ("digest", "flush", "close"):
                 if error is not None:
@@ -268,6 +274,38 @@ def serve(path: str, requests, replies) -> int:
     return 0
 
 
+class _Frames:
+    """The frames of a pipe, read in large pieces, a pause between two reads."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd, self.buffer, self.start, self.read_once = fd, bytearray(), 0, False
+
+    def next(self):
+        """The next frame; None at the end of the pipe (a torn last frame is dropped)."""
+        while True:
+            frame = self._take()
+            if frame is not None:
+                return frame
+            if self.read_once:
+                time.sleep(BATCH_S)
+            data = os.read(self.fd, PIPE_BYTES)
+            if not data:
+                return None
+            del self.buffer[: self.start]
+            self.buffer += data
+            self.start, self.read_once = 0, True
+
+    def _take(self):
+        head_end = self.start + _LENGTH.size
+        if len(self.buffer) < head_end:
+            return None
+        end = head_end + _LENGTH.unpack_from(self.buffer, self.start)[0]
+        if len(self.buffer) < end:
+            return None
+        self.start = end
+        return msgpack.unpackb(self.buffer[head_end:end], raw=False, strict_map_key=False)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
@@ -278,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     # the hub's Ctrl-C reaches its whole process group: this one ends with the hub's pipe
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    return serve(args[0], sys.stdin.buffer, sys.stdout.buffer)
+    return serve(args[0], sys.stdin.fileno(), sys.stdout.buffer)
 
 
 if __name__ == "__main__":
