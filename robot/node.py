@@ -225,6 +225,7 @@ class RobotNode:
         if msg.nonce != run.nonce or not (first or run.rejoining):
             return
         self.tag = msg.tag  # what its hub's messages carry from now on (protocol.md)
+        bus.unlinger_sockets()  # a link made again since (a rejoin) must not linger either
         try:
             terms = msg.terms()
         except wire.ProtocolError as err:

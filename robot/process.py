@@ -72,10 +72,12 @@ def run_robot(
     session = None
     node = None
     try:
+        bus.size_robot_runtime()  # before its session: one RX thread for its one link
         session = bus.open_session(
             bus.make_config("client", connect=[connect], lease_ms=lease_ms, tls=tls),
             timeout_s=min(join_timeout_s, 15.0),
         )
+        bus.unlinger_sockets()  # its link's close() never blocks that thread (docs/lan.md)
         node = RobotNode(
             session, run_id, robot, connect=connect, join_timeout_s=join_timeout_s,
             give_up_s=give_up_s, restart=restart, state_dir=state_dir, restore=restore,

@@ -48,7 +48,9 @@ __all__ = [
     "hub_limits",
     "make_config",
     "open_session",
+    "size_robot_runtime",
     "size_rx_runtime",
+    "unlinger_sockets",
 ]
 
 MODES = ("router", "client", "peer")
@@ -249,6 +251,24 @@ def declare_hub_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
 HUB_PUT = {"congestion_control": zenoh.CongestionControl.DROP}  # session.put(...) by the hub
 
 RX_THREADS_MIN, RX_THREADS_MAX = 4, 256
+ROBOT_RUNTIME = "(rx: (worker_threads: 1))"
+
+
+def size_robot_runtime() -> str | None:
+    """One RX thread for a robot's one link (Zenoh's default is 2), unless ZENOH_RUNTIME is
+    set already; returns what was set. Before the process opens its session.
+
+    Measured, 30 floor robots in lockstep (benchmarks/bench_emulator.py ``--measure floor``):
+    a second RX worker only wakes to steal the one link's reads, and those thread switches
+    cost each robot about a sixth of its CPU per tick (0.31-0.32 ms against 0.26-0.28, ticks
+    130 against 149 a second). A dead link's close() can no longer block the only worker for
+    its linger: the robot turns linger off on its sockets (``unlinger_sockets``) once its
+    link is up, and after each welcome.
+    """
+    if "ZENOH_RUNTIME" in os.environ:
+        return None
+    os.environ["ZENOH_RUNTIME"] = ROBOT_RUNTIME
+    return ROBOT_RUNTIME
 
 
 def size_rx_runtime(links: int) -> str | None:
