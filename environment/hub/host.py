@@ -25,6 +25,19 @@ SUGGEST_HEADROOM = 1.25  # a suggested tick leaves this much room over what was 
 WINDOW = 500  # the live verdict's window: the last ticks, the last decisions
 
 
+BEHIND = 0.5  # a tick whose window would be under this share of --tick-ms starts afresh
+
+
+def deadline(previous_s: float | None, now_s: float, period_s: float) -> float:
+    """When an asynchronous tick's window closes: one period after the last tick's (a
+    fixed-rate clock: a tick lasts ``--tick-ms`` whatever the hub's own work in it, its
+    sends, log and close), unless that leaves less than ``BEHIND`` of a period from
+    ``now_s`` (the hub fell behind: the period stretches, the verdict sees it, and the
+    next ticks do not shrink to catch up)."""
+    due = now_s + period_s if previous_s is None else previous_s + period_s
+    return due if due >= now_s + BEHIND * period_s else now_s + period_s
+
+
 class HostClock:
     """Histograms of the whole run (bounded whatever its length) and the last ``WINDOW``
     ticks' figures for the live view."""
@@ -118,15 +131,10 @@ class HostClock:
         allowances, the asked one stretched by the unanswered share and by the extra age."""
         asked = self.tick_ms
         need = [f["tick_ms_p50"] / PERIOD_P50, f["tick_ms_p95"] / PERIOD_P95]
-        if self._slow(f):
-            # a tick lasts --tick-ms plus the hub's own work w, so T + w must fit T's
-            # allowance: T >= w / (allowance - 1). w is what the period ran over, unless the
-            # hub's thread was busy for less (then the rest was the machine's other work)
-            for q, allowance in (("tick_ms_p50", PERIOD_P50), ("tick_ms_p95", PERIOD_P95)):
-                over = f[q] - asked
-                if f["hub_busy"] is not None:
-                    over = min(over, f["hub_busy"] * f[q])
-                need.append(over / (allowance - 1))
+        if self._slow(f) and f["hub_busy"] is not None:
+            # the clock keeps --tick-ms while the hub's own work w leaves the robots BEHIND
+            # of it (deadline): T >= w / (1 - BEHIND), w the hub thread's CPU per tick
+            need.append(f["hub_busy"] * f["tick_ms_p50"] / (1 - BEHIND))
         if f["answered"]:
             need.append(asked * ANSWERED / min(f["answered"], ANSWERED))
         if f["host_age_p95"]:

@@ -29,6 +29,7 @@ from swarm.environment.hub.emulation import Emulation
 from swarm.environment.hub.entities import INBOX_CAPACITY, HubEntities
 from swarm.environment.hub.fault_duties import FaultDuties
 from swarm.environment.hub.host import HostClock
+from swarm.environment.hub.host import deadline as host_deadline
 from swarm.environment.hub.intake import Intake
 from swarm.environment.hub.journal import Journal
 from swarm.environment.hub.ledger import Ledger
@@ -93,6 +94,7 @@ class EnvironmentNode:
         lags = timing.obs_lag + timing.act_lag
         flight = 2 * (emu.delay_ms + emu.jitter_ms)  # an observation's way and its answer's
         self.host = HostClock(emu.tick_ms, emu.lockstep, lags, flight)  # did it keep up?
+        self.deadline: float | None = None  # the last asynchronous tick's
         self.numerics = NumericsCheck(self.expected)  # do the robots' hosts compute as this one?
         self.tick = -1
         self.last_tick_ns: int | None = None  # when the last tick closed
@@ -246,7 +248,11 @@ class EnvironmentNode:
             self.ledger.forget(robot)
         arrived, stimulus = self.ledger.observe(tick)
         ids = self.membership.ids()
-        deadline = time.monotonic() + (emu.timeout_ms if emu.lockstep else emu.tick_ms) / 1000
+        now = time.monotonic()
+        if emu.lockstep:
+            deadline = now + emu.timeout_ms / 1000
+        else:  # a fixed-rate clock (hub.host.deadline)
+            deadline = self.deadline = host_deadline(self.deadline, now, emu.tick_ms / 1000)
         sent = self.faults.send_observations(
             tick, ids, stimulus, self.ledger.sent, self.ledger.feedback
         )

@@ -92,3 +92,23 @@ def test_observations_still_on_their_way_are_not_held_against_the_host():
     v = clock.verdict(now, obs_sent=4000, answered=3000)  # a quarter never answered
     assert v["answered"] == 3000 / 3600 and v["kept_up"] is False
     assert HostClock(20.0, False, 0).in_flight.maxlen == 1  # no delay: the tick's own only
+
+
+@given(
+    st.lists(st.floats(0.0, 0.05), min_size=1, max_size=200),  # the hub's work in each tick (s)
+    st.sampled_from([0.005, 0.02, 0.04]),
+)
+def test_the_asynchronous_clock_keeps_its_rate_and_never_shrinks_a_window(works, period):
+    """A fixed-rate clock (host.deadline): while the hub's work leaves the robots half a
+    tick, every tick lasts exactly the period (no drift from the work); a tick that ran
+    behind gets a whole window again, and no later window is shorter than BEHIND of it."""
+    now, last = 0.0, None
+    for work in works:
+        now += work  # the hub's own work before the window opens (close, sends, log)
+        due = host.deadline(last, now, period)
+        assert due - now >= host.BEHIND * period - 1e-12  # the robots' window
+        if last is not None and last + period - now >= host.BEHIND * period:
+            assert due == last + period  # kept: the period, to the clock
+        else:
+            assert due == now + period  # fell behind (or first): a whole window, no catch-up
+        now, last = due, due
