@@ -157,33 +157,60 @@ class Links:
     choice) and robot, with a leading run axis in a batch. A Gilbert-Elliott
     chain needs its own previous state, so :meth:`lost` must be called for every
     tick in order (the first call draws the stationary state of tick 0).
+
+    :meth:`per_run` makes the links of a batch whose runs have models of their own
+    (the simulator steps every fault level of a sweep as one batch): the same
+    rule, its parameters an array over the run axis, so each run's draws and
+    losses are those its own model makes alone.
     """
 
     def __init__(self, model: FaultModel, keys: np.ndarray) -> None:
-        self.model, self.keys = model, keys  # keys: (2, ..., N)
+        self.keys = keys  # (2, ..., N)
+        self._rule(model.loss, model.burst is not None, model.burst or 1.0)
         self.bad: np.ndarray | None = None  # the chains' state after the last tick
+
+    @classmethod
+    def per_run(cls, models, keys: np.ndarray) -> Links:
+        """Links for keys (2, R, N) whose run r follows ``models[r]``."""
+        links = cls(FaultModel(), keys)
+        column = (len(models), 1)  # against (2, R, N)
+        loss = np.array([m.loss for m in models], dtype=np.float64).reshape(column)
+        chained = np.array([m.burst is not None for m in models]).reshape(column)
+        burst = np.array([m.burst or 1.0 for m in models], dtype=np.float64).reshape(column)
+        links._rule(loss, chained, burst)
+        return links
+
+    def _rule(self, loss, chained, burst) -> None:
+        """The loss rule, scalars or (R, 1) arrays: the same floating-point operations on
+        either, so a run's losses do not depend on what else is in its batch."""
+        self.loss, self.chained = loss, chained
+        self.lossy, self.any_chain = bool(np.any(loss > 0)), bool(np.any(chained))
+        self.leave = 1.0 / burst  # bad -> good: mean run B
+        self.enter = loss / (1.0 - loss) * self.leave  # good -> bad: stationary share p
 
     def lost(self, tick: int) -> np.ndarray:
         """(2, ..., N) bool: [0] the observation of ``tick`` is lost, [1] the choice is."""
-        p = self.model.loss
-        if p <= 0:
+        if not self.lossy:
             return np.zeros(self.keys.shape, dtype=bool)
         u = streams.uniform(self.keys, tick)
-        if self.model.burst is None:
-            return u < p
-        leave = 1.0 / self.model.burst  # bad -> good: mean run B
-        enter = p / (1.0 - p) * leave  # good -> bad: stationary share p
+        drawn = u < self.loss  # i.i.d.; a chain's state at tick 0 (stationary)
+        if not self.any_chain:
+            return drawn
         if self.bad is None:
-            self.bad = u < p  # tick 0 from the stationary distribution
+            self.bad = drawn
         else:
-            self.bad = np.where(self.bad, u >= leave, u < enter)
-        return self.bad.copy()
+            self.bad = np.where(self.bad, u >= self.leave, u < self.enter)
+        return np.where(self.chained, self.bad, drawn)  # a copy: bad is the chains' own
 
     def keep(self, rows) -> None:
         """Forget every run but ``rows`` (the batch simulator drops cleared runs)."""
         self.keys = self.keys[:, rows]
         if self.bad is not None:
             self.bad = self.bad[:, rows]
+        for name in ("loss", "chained", "leave", "enter"):
+            value = getattr(self, name)
+            if np.ndim(value):
+                setattr(self, name, value[rows])
 
 
 def link_keys(seed: int, run, robots) -> np.ndarray:
