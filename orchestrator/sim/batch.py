@@ -79,7 +79,7 @@ class Runs:
                 "provides it to simulate it"
             )
         self.N, self.K = first.robots, first.world.n_tasks
-        self.faults = first.faults  # the same model for every configuration of a batch
+        self.faulty = any(c.faults.any for c in cfgs)  # then every run takes the pipeline
         self.timing = first.timing
         self.rates = first.rates()
         self.oracle_rates = (
@@ -118,6 +118,12 @@ class Runs:
         cuts = np.flatnonzero(np.diff(groups)) + 1
         return [(int(self.seed[p[0]]), self.run[p]) for p in np.split(rows, cuts)]
 
+    def fault_models(self, rows: np.ndarray) -> list:
+        """The fault model of each configuration among ``rows``, in :meth:`segments` order."""
+        groups = self.group[rows]
+        firsts = np.flatnonzero(np.diff(groups, prepend=-1))
+        return [self.cfgs[g].faults for g in groups[firsts]]
+
 
 class Chunk:
     """Some runs of a batch, stepped together; rows leave once their run is over."""
@@ -134,15 +140,14 @@ class Chunk:
         self.state = task_major(state)
         self.keys.robot = self.keys.robot.without_init()  # spent: let it go
         self.faults = self.pipe = None
-        if runs.faults.any or not runs.timing.default:
+        if runs.faulty or not runs.timing.default:
             self.pipe = Pipeline(runs.timing, len(rows), runs.N, runs.K)
-        if runs.faults.any:
-            self.faults = BatchFaults(runs.faults, runs.segments(rows), runs.N, runs.timing.obs_lag)
+        if runs.faulty:
+            models, segments = runs.fault_models(rows), runs.segments(rows)
+            self.faults = BatchFaults(models, segments, runs.N, runs.timing.obs_lag)
             self.now = self.faults.advance(0)  # the faults of the tick about to be stepped
-            fresh = runs.faults.restart == "fresh" and any(
-                c.restart_after for c in runs.faults.crashes
-            )
-            self.initial = state.copy() if fresh else None  # what a fresh restart starts from
+            fresh = self.faults.fresh.any()  # some restart is a new process: keep its start
+            self.initial = state.copy() if fresh else None
         self.loads = runs.loads0[rows].copy()
         self.noise = runs.noise[rows]
         self.rates0, self.decay = runs.rates0[rows], runs.decay[rows, None]
@@ -209,8 +214,9 @@ class Chunk:
             pipe.forget(faults.crashed)
         if faults is not None and faults.restarted.any():
             pipe.restart(tick, faults.restarted)
-            if self.initial is not None:
-                self.state[faults.restarted] = self.initial[faults.restarted]  # a fresh process
+            if self.initial is not None:  # a fresh process, in the runs whose model says so
+                new = faults.restarted & self.faults.fresh[:, None]
+                self.state[new] = self.initial[new]
         arrived = self._arrivals(tick)
         loads = self.loads
         feedback = made = stimulus = None

@@ -64,13 +64,16 @@ def simulate_many(
 ) -> list[SimResult]:
     """``[simulate(c) for c in cfgs]``, the same results bit for bit, but faster.
 
-    Configurations with the same algorithm, policy, robots, tasks and work rates
-    (they may differ in seed, runs, loads, noise, arrivals and max_ticks) are
-    stepped as one batch, which pays the per-tick cost once for all of them.
+    Configurations with the same algorithm, policy, robots, tasks, work rates and
+    timing (they may differ in seed, runs, loads, noise, arrivals, max_ticks and
+    fault model) are stepped as one batch, which pays the per-tick cost once for
+    all of them: a sweep over fault levels is one batch, not one per level (a run
+    without faults then takes the pipeline of commitments, whose tick is the plain
+    one when nothing is late or lost: tests/unit/test_sim_faults.py).
     """
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):
-        key = (c.algorithm, c.policy, c.robots, c.world.n_tasks, c.work_rates, c.faults, c.timing)
+        key = (c.algorithm, c.policy, c.robots, c.world.n_tasks, c.work_rates, c.timing)
         groups.setdefault(key, []).append(i)
     results: list[SimResult | None] = [None] * len(cfgs)
     for members in groups.values():

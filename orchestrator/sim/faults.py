@@ -14,11 +14,13 @@ ticks it was dead), as the environment process keeps them.
 from __future__ import annotations
 
 import collections
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from swarm.environment.model.faults import (
+    Crash,
     FaultModel,
     Links,
     crash_victims,
@@ -46,42 +48,69 @@ class TickFaults:
 
 
 class BatchFaults:
-    """The schedule of the runs of a chunk; :meth:`advance` once per tick, in order."""
+    """The schedule of the runs of a chunk; :meth:`advance` once per tick, in order.
+
+    ``models`` is one fault model for every run, or one per segment: the runs of
+    a batch may each have their own (a sweep's every fault level steps as one
+    batch, which pays the per-tick cost once). A run's schedule is then the one
+    its model makes alone: its loss rule is an array over the runs, its
+    partitions and crashes touch its own rows only.
+    """
 
     def __init__(
-        self, model: FaultModel, segments: list[tuple[int, np.ndarray]], robots: int, lag: int = 0
+        self,
+        models: FaultModel | Sequence[FaultModel],
+        segments: list[tuple[int, np.ndarray]],
+        robots: int,
+        lag: int = 0,
     ):
-        self.model, self.robots = model, robots
+        if isinstance(models, FaultModel):
+            models = [models] * len(segments)
+        self.robots = robots
         self.seed = np.concatenate([np.full(len(r), s, dtype=np.int64) for s, r in segments])
         self.run = np.concatenate([r for _, r in segments]).astype(np.int64)
+        distinct = list(dict.fromkeys(models))  # in order of first use
+        sizes = [len(r) for _, r in segments]
+        self.model = np.repeat([distinct.index(m) for m in models], sizes)  # per run
+        per_run = [distinct[i] for i in self.model]
         ids = np.arange(robots)
         keys = [link_keys(s, r[:, None], ids) for s, r in segments]
-        self.links = Links(model, np.concatenate(keys, axis=1))  # (2, R, N)
+        keys = np.concatenate(keys, axis=1)  # (2, R, N)
+        one = len(distinct) == 1
+        self.links = Links(distinct[0], keys) if one else Links.per_run(per_run, keys)
         runs = len(self.seed)
         self.alive = np.ones((runs, robots), dtype=bool)
-        # partition i cuts the same robots all through its window: drawn once
-        self.cut_by = [
-            np.stack(
-                [
-                    partition_members(p, i, int(s), int(r), robots)
-                    for s, r in zip(self.seed, self.run, strict=True)
-                ]
-            )
-            if len(self.seed)
-            else np.zeros((0, robots), dtype=bool)
-            for i, p in enumerate(model.partitions)
-        ]
+        # partition i of a model cuts the same robots all through its window: drawn once,
+        # and the partitions of one window (of any model) are one mask
+        self.cut_by: dict[tuple[int, int], np.ndarray] = {}  # (start, end) -> (R, N)
+        for m, model in enumerate(distinct):
+            rows = np.flatnonzero(self.model == m)
+            for i, p in enumerate(model.partitions):
+                cut = self.cut_by.setdefault((p.start, p.end), np.zeros_like(self.alive))
+                for row in rows:
+                    seed, run = int(self.seed[row]), int(self.run[row])
+                    cut[row] = partition_members(p, i, seed, run, robots)
+        self.crashes: dict[int, list[tuple[int, Crash]]] = {}  # tick -> (model, crash), in order
+        for m, model in enumerate(distinct):
+            for crash in model.crashes:
+                self.crashes.setdefault(crash.tick, []).append((m, crash))
+        self.fresh = np.array(  # a restart is a new process with the initial state
+            [m.restart == "fresh" and any(c.restart_after for c in m.crashes) for m in per_run],
+            dtype=bool,
+        ).reshape(runs)
         self.back_at: dict[int, np.ndarray] = {}  # tick -> (R, N) robots to restart then
         self.members: collections.deque = collections.deque(maxlen=lag + 1)  # alive, by tick
 
     def advance(self, tick: int) -> TickFaults:
-        model, runs = self.model, len(self.seed)
-        restarted = self.back_at.pop(tick, np.zeros((runs, self.robots), dtype=bool))
+        runs = len(self.seed)
+        restarted = self.back_at.pop(tick, None)
+        if restarted is None:
+            restarted = np.zeros((runs, self.robots), dtype=bool)
         self.alive |= restarted
         crashed = np.zeros_like(self.alive)
-        for crash in model.crashes_at(tick):
+        for m, crash in self.crashes.get(tick, ()):
             killed = np.zeros_like(self.alive)
-            for row in range(runs):
+            for row in np.flatnonzero(self.model == m):
                 alive = np.flatnonzero(self.alive[row])
                 victims = crash_victims(
                     int(self.seed[row]), tick, crash.count, alive, int(self.run[row])
@@ -93,8 +122,8 @@ class BatchFaults:
                 back = self.back_at.setdefault(crash.restart_tick, np.zeros_like(killed))
                 back |= killed
         cut = np.zeros_like(self.alive)
-        for part, members in zip(model.partitions, self.cut_by, strict=True):
-            if part.start <= tick < part.end:
+        for (start, end), members in self.cut_by.items():
+            if start <= tick < end:
                 cut |= members
         lost = self.links.lost(tick)
         self.members.append(self.alive.copy())
@@ -106,8 +135,9 @@ class BatchFaults:
     def keep(self, rows: np.ndarray) -> None:
         """Forget every run but ``rows`` (a mask)."""
         self.seed, self.run, self.alive = self.seed[rows], self.run[rows], self.alive[rows]
+        self.model, self.fresh = self.model[rows], self.fresh[rows]
         self.links.keep(rows)
-        self.cut_by = [m[rows] for m in self.cut_by]
+        self.cut_by = {w: m[rows] for w, m in self.cut_by.items()}
         self.back_at = {t: m[rows] for t, m in self.back_at.items()}
         self.members = collections.deque(
             (m[rows] for m in self.members), maxlen=self.members.maxlen

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from swarm.environment.model.faults import Crash, FaultModel, Partition
 from swarm.environment.model.timing import Timing
 from swarm.orchestrator.config import RunConfig
-from swarm.orchestrator.sim import simulate
+from swarm.orchestrator.sim import simulate, simulate_many
 from swarm.orchestrator.sim.faults import BatchFaults
 from tests.unit.test_sim_fast import RULED, config, parallel
 
@@ -123,3 +123,59 @@ def test_lags_do_not_care_how_the_batch_is_cut(lag, act, on_silence, staleness, 
         assert (stale >= floor).all()
         if staleness is not None:
             assert (stale <= staleness).all()
+
+
+SAME = ("curves", "final_state", "makespan", "work_ticks", "wasted_ticks", "idle_ticks",
+        "switches_per_robot", "cleared", "decisions")  # fmt: skip
+
+
+def assert_each_alone(cfgs, together):
+    for cfg, got in zip(cfgs, together, strict=True):
+        want = simulate(cfg, keep_curves=True)
+        assert got.config == cfg
+        for name in SAME:
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    algorithm=st.sampled_from([*RULED, "ant", "proportional", "oracle"]),
+    cells=st.lists(
+        st.tuples(
+            st.just(FaultModel()) | faults, st.integers(1, 4), st.integers(0, 2**40), st.booleans()
+        ),
+        min_size=2,
+        max_size=6,
+    ),  # fmt: skip
+    lag=st.sampled_from([0, 2]),
+    robots=st.integers(1, 6),
+    chunk_runs=st.integers(1, 8),
+    workers=parallel,
+)
+def test_fault_levels_in_one_batch_are_each_alone(algorithm, cells, lag, robots, chunk_runs,
+                                                  workers):  # fmt: skip
+    """Configurations that differ in their fault model (and seed, runs, loads) step as one
+    batch: each run's schedule is its own model's, so each result is its simulate() alone."""
+    timing = Timing(obs_lag=lag)
+    cfgs = [
+        config(algorithm, "random", 0.05, dynamic, robots, runs, seed, 80).with_(
+            faults=model, timing=timing
+        )
+        for model, runs, seed, dynamic in cells
+    ]
+    cells = chunk_runs * robots * cfgs[0].world.n_tasks
+    together = simulate_many(cfgs, keep_curves=True, chunk_cells=cells, **workers)
+    assert_each_alone(cfgs, together)
+
+
+def test_the_faults_sweep_is_one_batch_of_its_levels():
+    """The sweep of `swarm experiment faults`, every level of every kind and both oracles:
+    one batch per algorithm, each run what it is alone."""
+    from swarm.orchestrator.experiments import faults as fx
+
+    plan = fx.FaultPlan(algorithms=("threshold",), selections=("random",), lambdas=(3.0,),
+                        robots=8, runs=2, max_ticks=150, loads=(20, 10, 5, 30))  # fmt: skip
+    cfgs = [plan.config(c, r) for c in plan.cells() for r in range(plan.runs)]
+    cfgs += [c.with_(algorithm="oracle") for c in cfgs]
+    assert len({c.faults for c in cfgs}) > 20
+    assert_each_alone(cfgs, simulate_many(cfgs, keep_curves=True))
