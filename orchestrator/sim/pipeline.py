@@ -49,9 +49,11 @@ class Pipeline:
         if due is None:
             return np.zeros(self.task.shape, dtype=bool)
         task, seen, arrived, stimulus = due
-        self.task[arrived] = task[arrived]
-        self.obs[arrived] = seen
-        self.seen[arrived] = stimulus[arrived]
+        # masked copies, not fancy indexing: the same values, without gathering the
+        # (task-major, strided) stimulus of every arrived robot into a temporary first
+        np.copyto(self.task, task, where=arrived)
+        np.copyto(self.obs, seen, where=arrived)
+        np.copyto(self.seen, stimulus, where=arrived[..., None])
         return arrived
 
     def working(self, tick: int, alive: np.ndarray, fresh: np.ndarray) -> np.ndarray:
