@@ -102,7 +102,8 @@ def stream_key(seed: int, run, purpose: Purpose, robot=0, task=0, out=None) -> n
 
     ``run``, ``robot`` and ``task`` broadcast against each other, so
     ``stream_key(s, 0, P, robot=ids[:, None], task=np.arange(K))`` is a
-    ``(n_robots, K)`` key. ``out``: a uint64 array of the broadcast shape to fill.
+    ``(n_robots, K)`` key; ``seed`` may be an int64 array that broadcasts too (the
+    batch simulator's runs of many configurations: the same bits as one call each). ``out``: a uint64 array of the broadcast shape to fill.
     """
     return fold_task(fold_robot(seed, run, purpose, robot), task, out)
 

@@ -27,6 +27,7 @@ from swarm.environment.model.faults import (
     link_keys,
     partition_members,
 )
+from swarm.orchestrator.sim.keys import seed_and_run
 
 
 @dataclass
@@ -67,15 +68,14 @@ class BatchFaults:
         if isinstance(models, FaultModel):
             models = [models] * len(segments)
         self.robots = robots
-        self.seed = np.concatenate([np.full(len(r), s, dtype=np.int64) for s, r in segments])
-        self.run = np.concatenate([r for _, r in segments]).astype(np.int64)
+        seed, run = seed_and_run(segments)
+        self.seed, self.run = seed[:, 0], run[:, 0]
         distinct = list(dict.fromkeys(models))  # in order of first use
         sizes = [len(r) for _, r in segments]
         self.model = np.repeat([distinct.index(m) for m in models], sizes)  # per run
         per_run = [distinct[i] for i in self.model]
         ids = np.arange(robots)
-        keys = [link_keys(s, r[:, None], ids) for s, r in segments]
-        keys = np.concatenate(keys, axis=1)  # (2, R, N)
+        keys = link_keys(seed, run, ids)  # (2, R, N): every segment at once, as in Keys
         one = len(distinct) == 1
         self.links = Links(distinct[0], keys) if one else Links.per_run(per_run, keys)
         runs = len(self.seed)

@@ -28,38 +28,36 @@ class Keys:
     def __init__(self, segments: list[tuple[int, np.ndarray]], robots: int, n_tasks: int):
         ids, tasks = np.arange(robots), np.arange(n_tasks)
         half = (n_tasks + 1) // 2  # observe() reads the noise keys of the lower half only
-        runs = sum(len(r) for _, r in segments)
-        noise = np.zeros((n_tasks, runs, robots), dtype=np.uint64)  # the upper half untouched
-        at = 0
-        for seed, run in segments:
-            rows = slice(at, at + len(run))
-            task = tasks[:half, None, None]
-            streams.stream_key(seed, run[:, None], Purpose.NOISE, ids, task, out=noise[:half, rows])
-            at += len(run)
-        segment_keys = [
-            (
-                streams.fold_robot(s, r[:, None], Purpose.THRESHOLD_INIT, robot=ids),
-                streams.stream_key(s, r[:, None], Purpose.SELECT, robot=ids),
-                streams.fold_robot(s, r[:, None], Purpose.TIE_BREAK, robot=ids),
-                streams.fold_robot(s, r[:, None], Purpose.POLICY, robot=ids),
-                streams.stream_key(s, r[:, None], Purpose.ARRIVAL, task=tasks),
-            )
-            for s, r in segments
-        ]
-        init, select, tie, own, arrival = (
-            np.concatenate(part) for part in zip(*segment_keys, strict=True)
-        )
+        # every segment at once: the seed is a column like the run (the same bits as one
+        # call per segment, and one call for a batch of hundreds of configurations)
+        seed, run = seed_and_run(segments)
+        noise = np.zeros((n_tasks, len(run), robots), dtype=np.uint64)  # the upper half untouched
+        task = tasks[:half, None, None]
+        streams.stream_key(seed, run, Purpose.NOISE, ids, task, out=noise[:half])
         self.robot = RobotKeys(
-            init=streams.DeferredKey(init, n_tasks),
-            select=select,
-            tie_break=streams.DeferredKey(tie, n_tasks),
-            policy=streams.DeferredKey(own, n_tasks),
+            init=streams.DeferredKey(
+                streams.fold_robot(seed, run, Purpose.THRESHOLD_INIT, robot=ids), n_tasks
+            ),
+            select=streams.stream_key(seed, run, Purpose.SELECT, robot=ids),
+            tie_break=streams.DeferredKey(
+                streams.fold_robot(seed, run, Purpose.TIE_BREAK, robot=ids), n_tasks
+            ),
+            policy=streams.DeferredKey(
+                streams.fold_robot(seed, run, Purpose.POLICY, robot=ids), n_tasks
+            ),
         )
         self.noise = np.moveaxis(noise, 0, -1)
-        self.arrival = arrival
+        self.arrival = streams.stream_key(seed, run, Purpose.ARRIVAL, task=tasks)
 
     def keep(self, rows: np.ndarray) -> None:
         """Forget every run but ``rows`` (a mask); the initialisation key is gone by then."""
         r = self.robot
         self.robot = RobotKeys(None, r.select[rows], r.tie_break.take(rows), r.policy.take(rows))
         self.noise, self.arrival = task_major(self.noise[rows]), self.arrival[rows]
+
+
+def seed_and_run(segments: list[tuple[int, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """(R, 1) int64 columns of the seed and the run index of every run of ``segments``."""
+    seed = np.concatenate([np.full(len(r), s, dtype=np.int64) for s, r in segments])
+    run = np.concatenate([np.asarray(r, dtype=np.int64) for _, r in segments])
+    return seed[:, None], run[:, None]

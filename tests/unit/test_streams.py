@@ -54,6 +54,21 @@ def test_poisson_matches_its_rate():
     assert streams.poisson(key, 3, np.zeros(key.shape)).sum() == 0
 
 
+@given(seeds=st.lists(seeds, min_size=1, max_size=5), purpose=st.sampled_from(list(Purpose)))
+def test_a_column_of_seeds_is_each_seed_alone(seeds, purpose):
+    """The batch simulator folds the seeds of many configurations at once."""
+    column = np.array(seeds, dtype=np.int64)[:, None]
+    runs, ids = np.arange(len(seeds))[:, None], np.arange(3)
+    together = streams.stream_key(
+        column[..., None], runs[..., None], purpose, robot=ids[:, None], task=np.arange(2)
+    )
+    partial = streams.fold_robot(column, runs, purpose, robot=ids)
+    for i, seed in enumerate(seeds):
+        alone = streams.stream_key(seed, i, purpose, robot=ids[:, None], task=np.arange(2))
+        assert np.array_equal(together[i], alone)
+        assert np.array_equal(partial[i], streams.fold_robot(seed, i, purpose, robot=ids))
+
+
 def test_scalar_and_broadcast_coordinates_work_as_the_emulator_uses_them():
     # the environment folds (seed, run, purpose, task) with a scalar robot, a robot folds its own id
     arrival = streams.stream_key(5, 0, Purpose.ARRIVAL, task=np.arange(4))
