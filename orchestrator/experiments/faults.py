@@ -131,20 +131,25 @@ Progress = Callable[[str, int], None]
 
 
 def simulate_faults(plan: FaultPlan, progress: Progress | None = None) -> list[Result]:
-    """Every cell in the batch simulator (its repetitions and both oracles in one batch)."""
+    """Every cell in the batch simulator: per policy, every load mode, fault level and
+    repetition, and both oracles, in one :func:`simulate_many` (a batch per algorithm: the
+    per-tick cost is paid once for all the cells, and the runs that never clear share
+    their tail instead of stepping one each)."""
     from swarm.orchestrator.sim import simulate_many
 
     results = []
-    by_line: dict[tuple, list[Cell]] = {}
+    by_policy: dict[tuple, list[Cell]] = {}
     for cell in plan.cells():
-        by_line.setdefault((cell.algorithm, cell.selection, cell.lambda0), []).append(cell)
-    for cells in by_line.values():
+        by_policy.setdefault((cell.algorithm, cell.selection), []).append(cell)
+    for cells in by_policy.values():
         if progress:
-            progress(f"{cells[0].line}, {cells[0].mode}", 0)
+            progress(cells[0].line, 0)
         cfgs = [plan.config(c, r) for c in cells for r in range(plan.runs)]
         clean = [c.with_(algorithm="oracle", faults=FaultModel()) for c in cfgs]
         aware = [c.with_(algorithm="oracle") for c in cfgs]
-        ours, best, fair = (simulate_many(x) for x in (cfgs, clean, aware))
+        every = simulate_many(cfgs + clean + aware)
+        n = len(cfgs)
+        ours, best, fair = every[:n], every[n : 2 * n], every[2 * n :]
         for i, cell in enumerate(cells):
             mine = slice(i * plan.runs, (i + 1) * plan.runs)
 
