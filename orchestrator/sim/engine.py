@@ -12,9 +12,10 @@ contiguous; big batches are split between worker processes (forked, results in
 shared memory; threads where forking is not safe, though the GIL costs them);
 a run that has cleared leaves the arrays (its final state is the one it
 cleared with); and :func:`simulate_many`
-steps compatible configurations as one batch. Every per-run number is a
+steps compatible configurations as one batch, whatever their fault models (each
+run follows its own: swarm.orchestrator.sim.faults). Every per-run number is a
 function of that run's coordinates alone, so none of this depends on the chunk
-size, the workers or the batching (tests/unit/test_sim_fast.py).
+size, the workers or the batching (tests/unit/test_sim_fast.py, test_sim_faults.py).
 """
 
 from __future__ import annotations
