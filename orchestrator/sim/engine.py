@@ -12,9 +12,10 @@ contiguous; big batches are split between worker processes (forked, results in
 shared memory; threads where forking is not safe, though the GIL costs them);
 a run that has cleared leaves the arrays (its final state is the one it
 cleared with); and :func:`simulate_many`
-steps compatible configurations as one batch. Every per-run number is a
+steps compatible configurations as one batch, whatever their fault models (each
+run follows its own: swarm.orchestrator.sim.faults). Every per-run number is a
 function of that run's coordinates alone, so none of this depends on the chunk
-size, the workers or the batching (tests/unit/test_sim_fast.py).
+size, the workers or the batching (tests/unit/test_sim_fast.py, test_sim_faults.py).
 """
 
 from __future__ import annotations
@@ -64,13 +65,16 @@ def simulate_many(
 ) -> list[SimResult]:
     """``[simulate(c) for c in cfgs]``, the same results bit for bit, but faster.
 
-    Configurations with the same algorithm, policy, robots, tasks and work rates
-    (they may differ in seed, runs, loads, noise, arrivals and max_ticks) are
-    stepped as one batch, which pays the per-tick cost once for all of them.
+    Configurations with the same algorithm, policy, robots, tasks, work rates and
+    timing (they may differ in seed, runs, loads, noise, arrivals, max_ticks and
+    fault model) are stepped as one batch, which pays the per-tick cost once for
+    all of them: a sweep over fault levels is one batch, not one per level (a run
+    without faults then takes the pipeline of commitments, whose tick is the plain
+    one when nothing is late or lost: tests/unit/test_sim_faults.py).
     """
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cfgs):
-        key = (c.algorithm, c.policy, c.robots, c.world.n_tasks, c.work_rates, c.faults, c.timing)
+        key = (c.algorithm, c.policy, c.robots, c.world.n_tasks, c.work_rates, c.timing)
         groups.setdefault(key, []).append(i)
     results: list[SimResult | None] = [None] * len(cfgs)
     for members in groups.values():
