@@ -13,6 +13,7 @@ Imports msgpack and the standard library only: robot processes load it.
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 from functools import partial
@@ -337,8 +338,10 @@ def _key_safe(text: str) -> str:
 DISTRIBUTION = "swarm-task-selection"  # pyproject's name ("swarm" on PyPI is another project)
 
 
+@functools.cache
 def software_version() -> str:
-    """The installed swarm package's version (robots and environment must agree)."""
+    """The installed swarm package's version (robots and environment must agree); looked
+    up once a process (a forked robot inherits it: swarm.orchestrator.emulate.preload)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:

@@ -30,7 +30,7 @@ def _robot_context():
     global _CONTEXT
     if _CONTEXT is None:
         _CONTEXT = multiprocessing.get_context("forkserver")
-        _CONTEXT.set_forkserver_preload(["swarm.robot.process"])
+        _CONTEXT.set_forkserver_preload(["swarm.orchestrator.emulate.preload"])
     return _CONTEXT
 
 

@@ -401,6 +401,9 @@ def test_rx_runtime_is_sized_unless_the_user_chose(monkeypatch):
     assert bus.size_rx_runtime(10**6) == f"(rx: (worker_threads: {bus.RX_THREADS_MAX}))"
     monkeypatch.setenv("ZENOH_RUNTIME", "(rx: (worker_threads: 3))")
     assert bus.size_rx_runtime(30) is None and os.environ["ZENOH_RUNTIME"].endswith("3))")
+    assert bus.size_robot_runtime() is None and os.environ["ZENOH_RUNTIME"].endswith("3))")
+    monkeypatch.delenv("ZENOH_RUNTIME")
+    assert bus.size_robot_runtime() == bus.ROBOT_RUNTIME == "(rx: (worker_threads: 1))"
 
 
 def test_zenoh_errors_lose_their_rust_paths():
