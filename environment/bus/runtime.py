@@ -58,7 +58,11 @@ def unlinger_sockets() -> int:
     (other links' lease checks) wait too, however many workers there are. With linger off,
     close() returns at once and the kernel still sends what it can. Linux (/proc) only; a
     no-op elsewhere. Each socket is reached through a duplicate of its descriptor, never
-    closed under Zenoh.
+    closed under Zenoh. A socket this function turned linger off on (its descriptor and
+    inode), or that is no TCP link, is passed over later: a hub with 1000 links visits
+    each once, not once per join (the scan was a third of the hub's time while 800 robots
+    joined, py-spy). One found with linger off is looked at again: Zenoh may not have
+    set it yet (a link just accepted).
     """
     try:
         fds = [int(fd) for fd in os.listdir("/proc/self/fd")]
@@ -66,22 +70,34 @@ def unlinger_sockets() -> int:
         return 0
     off = struct.pack("ii", 0, 0)
     done = 0
+    seen = {}
     for fd in fds:
         try:
-            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+            status = os.fstat(fd)
+            if not stat.S_ISSOCK(status.st_mode):
+                continue
+            if _settled.get(fd) == status.st_ino:
+                seen[fd] = status.st_ino  # Zenoh sets linger once, when it makes the link
                 continue
             with socket.socket(fileno=os.dup(fd)) as sock:
                 if sock.type != socket.SOCK_STREAM or sock.family not in _INET:
+                    seen[fd] = status.st_ino
                     continue
                 onoff, _ = struct.unpack(
                     "ii", sock.getsockopt(socket.SOL_SOCKET, socket.SO_LINGER, 8)
                 )
                 if onoff:  # (Linux keeps the seconds after it is turned off: (0, 10))
                     sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, off)
+                    seen[fd] = status.st_ino
                     done += 1
         except OSError:
             continue  # closed meanwhile, or not ours to change
+    _settled.clear()
+    _settled.update(seen)  # (a descriptor closed since is forgotten; a reused one differs)
     return done
+
+
+_settled: dict[int, int] = {}  # descriptor -> inode: linger turned off here, or no TCP link
 
 
 _INET = (socket.AF_INET, socket.AF_INET6)
