@@ -275,9 +275,9 @@ def measure_emulator(
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, start_new_session=True, env=env)
     memory: dict[int, tuple[float, float]] = {}
     env_cpu_s = 0.0
-    cpu_samples: list[tuple[int, float, float]] = []  # (time, hub CPU, one robot's CPU)
+    cpu_samples: list[tuple] = []  # (time, hub CPU, one robot's CPU, the log writer's CPU)
     try:
-        env_pid, robot_pids = None, []
+        env_pid, robot_pids, writer_pid = None, [], None
         memory_at = 0.0
         while proc.poll() is None:
             # scanning /proc costs CPU the run needs: only until every robot is found; then
@@ -293,8 +293,13 @@ def measure_emulator(
                         memory[pid] = max(memory.get(pid, (0.0, 0.0)), (rss, pss))
             if env_pid:
                 env_cpu_s = max(env_cpu_s, _cpu_s(env_pid))
+                if writer_pid is None:
+                    writer_pid = _log_writer(env_pid)
                 if robot_pids:
-                    cpu_samples.append((time.time_ns(), env_cpu_s, _cpu_s(robot_pids[0])))
+                    writer_cpu = _cpu_s(writer_pid) if writer_pid else 0.0
+                    cpu_samples.append(
+                        (time.time_ns(), env_cpu_s, _cpu_s(robot_pids[0]), writer_cpu)
+                    )
             time.sleep(0.2 if len(robot_pids) < robots else 0.1)
         out = proc.stdout.read()
         summary = json.loads(out.strip().splitlines()[-1])
@@ -329,20 +334,30 @@ def _swarm_command() -> list[str]:
     return [found] if found else [sys.executable, "-m", "swarm.orchestrator.cli"]
 
 
-def _cpu_per_tick(samples: list[tuple[int, float, float]], times: list[int]) -> dict:
-    """CPU ms per tick of the hub and of one robot between the first and last samples taken
+def _cpu_per_tick(samples: list[tuple], times: list[int]) -> dict:
+    """CPU ms per tick of the hub, of one robot and of the hub's log writer (a process of its
+    own since issue 24; 0 for a tree without one) between the first and last samples taken
     while the timed ticks ran (log times ``times``)."""
     inside = [s for s in samples if times and times[0] <= s[0] <= times[-1]]
     if len(inside) < 2:
         return {}
-    (t0, hub0, robot0), (t1, hub1, robot1) = inside[0], inside[-1]
+    (t0, hub0, robot0, writer0), (t1, hub1, robot1, writer1) = inside[0], inside[-1]
     ticks = sum(1 for t in times if t0 <= t <= t1)
     if ticks < 1:
         return {}
     return {
         "hub_ms_tick": 1e3 * (hub1 - hub0) / ticks,
         "robot_ms_tick": 1e3 * (robot1 - robot0) / ticks,
+        "writer_ms_tick": 1e3 * (writer1 - writer0) / ticks,
     }
+
+
+def _log_writer(env_pid: int) -> int | None:
+    """The hub's log writer process (swarm.environment.log.offload), if it has one."""
+    for child in _children_of().get(env_pid, []):
+        if "swarm.environment.log.offload" in _cmdline(child):
+            return child
+    return None
 
 
 def _children_of() -> dict[int, list[int]]:
@@ -638,7 +653,10 @@ def _print_pairs(results: list[dict]) -> None:
             for key in ("ticks_per_s",)
         }
         cpu = {
-            name: statistics.median(r["hub_ms_tick"] + robots * r["robot_ms_tick"] for r in rows)
+            name: statistics.median(
+                r["hub_ms_tick"] + r.get("writer_ms_tick", 0.0) + robots * r["robot_ms_tick"]
+                for r in rows
+            )
             for name, rows in (("new", new), ("base", base))
         }
         print(
@@ -646,6 +664,26 @@ def _print_pairs(results: list[dict]) -> None:
             f"baseline {med['base']:.1f}; paired ratio median {statistics.median(ratios):.2f} "
             f"(range {min(ratios):.2f}-{max(ratios):.2f}); CPU a tick (hub + robots) "
             f"{cpu['new']:.2f} ms against {cpu['base']:.2f} ms"
+        )
+
+
+HUB_US_ROBOT_TICK, ROBOT_US_TICK = 60.0, 150.0  # issue 24's budget at 30 robots
+
+
+def _print_budget(results: list[dict]) -> None:
+    """CPU per robot-tick: the hub's (with its log writer) over the robots, one robot's per
+    tick, against issue 24's budget and beside the floors' own."""
+    for row in results:
+        hub, robot = row.get("hub_ms_tick"), row.get("robot_ms_tick")
+        if hub is None or robot is None or hub != hub:
+            continue
+        writer = row.get("writer_ms_tick", 0.0)
+        per_robot = 1e3 * (hub + writer) / row["robots"]
+        print(
+            f"{row['measure']} at {row['robots']} robots: hub {per_robot:.0f} us a robot-tick "
+            f"({1e3 * hub / row['robots']:.0f} its own thread and Zenoh's, "
+            f"{1e3 * writer / row['robots']:.0f} its log writer; budget {HUB_US_ROBOT_TICK:.0f}), "
+            f"robot {1e3 * robot:.0f} us a tick (budget {ROBOT_US_TICK:.0f})"
         )
 
 
@@ -691,6 +729,7 @@ def _print_table(results: list[dict]) -> None:
                 f"{row['grid_ticks']} ticks in {row['grid_wall_s']:.1f} s "
                 f"({row['ticks_per_s']:.0f} ticks/s, a standing swarm per robot count)"
             )
+    _print_budget(results)
     _print_pairs(results)
     print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
