@@ -105,7 +105,8 @@ def judge(path, seal: Seal, metadata: dict, torn: bool, ca=None) -> Verdict:
         why = (
             "torn: its run was killed; `swarm log recover` rewrites what is left as a valid file"
             if torn
-            else "its run never ended: a killed run's log, recovered?"
+            else "its run never ended: its environment was killed (its log writer closed "
+            "the file whole), or a torn log was recovered"
         )
         return Verdict(INCOMPLETE, f"{name} is incomplete: no /summary ({why})", digest.count)
     try:

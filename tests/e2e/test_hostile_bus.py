@@ -73,7 +73,10 @@ def test_every_attack_on_a_plain_run_is_refused_counted_and_logged(swarm, tmp_pa
             s.put(wire.robot_key(RUN, 2, "hello"), hello(2, nonce=99), congestion_control=BLOCK)
             for robot in (10**10, 2**63 - 1):
                 s.put(wire.robot_key(RUN, 4, "hello"), hello(robot), congestion_control=BLOCK)
-            time.sleep(0.05)
+            # three hellos a round on key 4: at 0.05 s a round (60 a second) a hub quick to
+            # read them went over id 4's hello budget (20 a second, 40 at once) and counted
+            # one as over_budget instead of out_of_range; 0.15 s keeps inside it
+            time.sleep(0.15)
         s.put(wire.robot_key(RUN, 3, "hello"), hello(3, host="h" * 5_000_000))
         time.sleep(0.5)
         assert status["phase"] == "waiting" and status["alive"] == 4  # no ghost got in

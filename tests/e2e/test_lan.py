@@ -327,7 +327,8 @@ def test_a_killed_environment_is_resumed_and_the_run_counts_every_tick_once(swar
     while len(live_worlds(path)) < 150 or not _checkpoints(path):
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.1)
-    env = [p for p in _descendants(up.pid) if b"-m\x00swarm.environment" in _cmdline(p)]
+    hub = b"-m\x00swarm.environment\x00"  # the hub, not its log writer (.log.offload)
+    env = [p for p in _descendants(up.pid) if hub in _cmdline(p)]
     assert len(env) == 1
     os.kill(env[0], signal.SIGKILL)
     first = swarm.wait(up, timeout=60)
@@ -359,8 +360,10 @@ def test_a_killed_environment_is_resumed_and_the_run_counts_every_tick_once(swar
     assert analyzed.returncode == 0, analyzed.stderr
     result = json.loads(analyzed.stdout)
     assert result["n"] == 1 and result["runs"][0]["ticks"] == len(ticks)  # one run, not two
-    torn = swarm.run("log", "verify", str(path), timeout=60)
-    assert torn.returncode == 1 and "swarm log recover" in torn.stdout, torn.stdout
+    # the killed environment's log writer closed the file whole: readable, but no /summary
+    killed = swarm.run("log", "verify", str(path), timeout=60)
+    assert killed.returncode == 1 and "no /summary" in killed.stdout, killed.stdout
+    assert "environment was killed" in killed.stdout, killed.stdout
     assert not swarm.leftovers()
 
 
@@ -390,7 +393,8 @@ def test_a_resumed_run_goes_on_without_the_robots_that_do_not_come_back(swarm, t
     while len(live_worlds(path)) < 100 or not _checkpoints(path):
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.1)
-    env = [p for p in _descendants(up.pid) if b"-m\x00swarm.environment" in _cmdline(p)]
+    hub = b"-m\x00swarm.environment\x00"  # the hub, not its log writer (.log.offload)
+    env = [p for p in _descendants(up.pid) if hub in _cmdline(p)]
     os.kill(env[0], signal.SIGKILL)
     swarm.wait(up, timeout=60)
     gave_up = swarm.wait(quitter, timeout=60)

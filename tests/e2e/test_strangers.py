@@ -34,7 +34,7 @@ def _rss_mb(pid: int) -> float:
 def _environment(up: subprocess.Popen) -> int:
     for pid in _descendants(up.pid):
         with contextlib.suppress(OSError), open(f"/proc/{pid}/cmdline", "rb") as f:
-            if b"swarm.environment" in f.read():
+            if b"-m\x00swarm.environment\x00" in f.read():  # the hub, not its log writer
                 return pid
     raise AssertionError("no environment process below swarm up")
 
