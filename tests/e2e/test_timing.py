@@ -160,9 +160,11 @@ def test_an_overloaded_host_says_so_and_its_decisions_stay_fresh(swarm, tmp_path
     assert any("ticks took" in m for m in host["missed"]), host
     ages = _decision_ages(tmp_path / "logs" / "busy.mcap")
     # a backlog would make them hundreds of ticks old; what is left is the scheduler's share
-    # of two cores among 101 processes: p95 2-3 ticks in most runs, 4 in about one in six
-    # (measured: p50 1, p95 2-4, p99 3-6, max 5-12 over seven runs on this machine)
-    assert np.percentile(ages, 95) <= 4, np.percentile(ages, [50, 95, 100])
+    # of two cores among 101 processes, in ticks that are now shorter (the hub's log is
+    # written by its own process: ticks 19-25 ms p50 here, 35 before), so the same stall
+    # is more ticks: p50 1, p95 3-4, p99 4-7, max 7-11 over four runs on this machine, and
+    # p95 6 in one CI run where one robot stalled 33 ticks (p95 2-4 before, at 35 ms ticks)
+    assert np.percentile(ages, 95) <= 8, np.percentile(ages, [50, 95, 100])
     done = swarm.run("analyze", str(tmp_path / "logs" / "busy.mcap"))
     assert done.returncode == 0 and "did not keep the time asked" in done.stderr
 
