@@ -42,7 +42,7 @@ import time
 
 import msgpack
 
-from swarm.environment.log.records import DECISION, expand
+from swarm.environment.log.records import expand
 
 PIPE_BYTES = 1 << 20  # what the pipe holds before the hub waits for the writer
 BATCH_S = 0.05  # the writer's pause between two reads of the pipe
@@ -96,7 +96,6 @@ class OffloadedRecorder:
 
     def __init__(self, path: str | os.PathLike, *, metadata: dict | None = None) -> None:
         self.path = os.fspath(path)
-        self._count = 0
         self._closed = False
         command = [sys.executable, "-m", "swarm.environment.log.offload", self.path]
         self._proc = subprocess.Popen(
@@ -110,11 +109,6 @@ class OffloadedRecorder:
             self._end()
             raise
 
-    @property
-    def messages_written(self) -> int:
-        """Messages handed over so far (a decision counts as its records)."""
-        return self._count
-
     def write(
         self,
         topic: str,
@@ -125,7 +119,6 @@ class OffloadedRecorder:
         schema: str | None = None,
     ) -> None:
         self._send(["write", topic, message, log_time_ns, publish_time_ns, schema])
-        self._count += 1
 
     def write_many(self, records) -> None:
         """As Recorder.write_many; ``records`` may be reused once this returns."""
@@ -138,7 +131,6 @@ class OffloadedRecorder:
             items = [(topic, _encode(body), t) for topic, body, t in expand(items)]
             frame = _pack(["many", items])
         self._send_packed(frame)
-        self._count += sum(_records_in(body) if t == DECISION else 1 for t, body, _ in items)
 
     def add_metadata(self, name: str, data: dict) -> None:
         self._send(["metadata", name, dict(data)])
@@ -207,12 +199,6 @@ class OffloadedRecorder:
             self._proc.wait()
         with contextlib.suppress(OSError, ValueError):
             self._proc.stdout.close()
-
-
-def _records_in(body) -> int:
-    """How many records a queued decision makes (records.decision)."""
-    _robot, _tick, _task, values, sent, _name, _flags = body
-    return 1 + (values is not None) + (sent is not None)
 
 
 # --- the writer process ----------------------------------------------------------------
