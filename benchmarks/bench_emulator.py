@@ -284,7 +284,7 @@ def measure_emulator(
             # each robot's memory once a second, and two CPU counters every 0.1 s
             complete = env_pid is not None and len(robot_pids) >= robots
             if not complete:
-                env_pid, robot_pids = _emulator_processes(proc.pid)
+                env_pid, robot_pids, writer_pid = _emulator_processes(proc.pid)
             if time.monotonic() >= memory_at:
                 memory_at = time.monotonic() + 1.0
                 for pid in robot_pids:
@@ -293,8 +293,6 @@ def measure_emulator(
                         memory[pid] = max(memory.get(pid, (0.0, 0.0)), (rss, pss))
             if env_pid:
                 env_cpu_s = max(env_cpu_s, _cpu_s(env_pid))
-                if writer_pid is None:
-                    writer_pid = _log_writer(env_pid)
                 if robot_pids:
                     writer_cpu = _cpu_s(writer_pid) if writer_pid else 0.0
                     cpu_samples.append(
@@ -352,14 +350,6 @@ def _cpu_per_tick(samples: list[tuple], times: list[int]) -> dict:
     }
 
 
-def _log_writer(env_pid: int) -> int | None:
-    """The hub's log writer process (swarm.environment.log.offload), if it has one."""
-    for child in _children_of().get(env_pid, []):
-        if "swarm.environment.log.offload" in _cmdline(child):
-            return child
-    return None
-
-
 def _children_of() -> dict[int, list[int]]:
     children: dict[int, list[int]] = {}
     for entry in os.listdir("/proc"):
@@ -381,17 +371,22 @@ def _cmdline(pid: int) -> str:
         return ""
 
 
-def _emulator_processes(root: int) -> tuple[int | None, list[int]]:
-    """The environment's pid and the robots' pids below `swarm up` (pid `root`)."""
+def _emulator_processes(root: int) -> tuple[int | None, list[int], int | None]:
+    """The environment's pid, the robots' pids below `swarm up` (pid `root`), and the
+    environment's log writer's (swarm.environment.log.offload; None for a tree without
+    one), from one scan of /proc."""
     children = _children_of()
-    env_pid, robots = None, []
+    env_pid, robots, writer = None, [], None
     for child in children.get(root, []):
         line = _cmdline(child)
         if "-m swarm.environment" in line:
             env_pid = child
+            for grandchild in children.get(child, []):
+                if "swarm.environment.log.offload" in _cmdline(grandchild):
+                    writer = grandchild
         elif "forkserver" in line:
             robots.extend(children.get(child, []))
-    return env_pid, robots
+    return env_pid, robots, writer
 
 
 def _memory_mb(pid: int) -> tuple[float, float]:

@@ -25,11 +25,11 @@ The machine is shared: the load average is printed with the figures.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -157,29 +157,16 @@ def main() -> None:
     if args.measure:  # the child: import the simulator under --root and print one JSON line
         print(json.dumps(measure(args.root, args.robots, args.runs, args.ticks)))
         return
+    from source_tree import checkout
+
     sides = {"after": REPO}
-    worktree = None
-    try:
+    with contextlib.ExitStack() as stack:
         if not args.no_baseline:
-            worktree = tempfile.mkdtemp(prefix="swarm-baseline-")
-            os.rmdir(worktree)  # git creates it
-            subprocess.run(
-                ["git", "-C", REPO, "worktree", "add", "--detach", worktree, args.baseline],
-                check=True,
-                capture_output=True,
-            )
-            sides["before"] = worktree
+            sides["before"] = stack.enter_context(checkout(REPO, args.baseline))
         samples: dict[str, list[dict]] = {name: [] for name in sides}
         for _ in range(args.repeat):
             for name, root in sides.items():
                 samples[name].append(run_side(root, args))
-    finally:
-        if worktree is not None:
-            subprocess.run(
-                ["git", "-C", REPO, "worktree", "remove", "--force", worktree],
-                check=False,
-                capture_output=True,
-            )
     results = {
         name: {
             "throughput": best([s["throughput"] for s in runs], higher_is_better=True),

@@ -28,6 +28,7 @@ The machine is shared: the load average is printed with the figures.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -116,30 +117,20 @@ def main() -> None:
     if args.measure:  # the child: import the simulator under --root and print one JSON line
         print(json.dumps(measure(args.root, args.runs)))
         return
+    from source_tree import checkout
+
     sides = {"after": REPO}
     scratch = tempfile.mkdtemp(prefix="swarm-sweep-")
-    worktree = None
     try:
-        if not args.no_baseline:
-            worktree = os.path.join(scratch, "baseline")
-            subprocess.run(
-                ["git", "-C", REPO, "worktree", "add", "--detach", worktree, args.baseline],
-                check=True,
-                capture_output=True,
-            )
-            sides["before"] = worktree
-        samples: dict[str, list[dict]] = {name: [] for name in sides}
-        for _ in range(args.repeat):
-            for name, root in sides.items():
-                samples[name].append(run_side(root, args, os.path.join(scratch, name)))
+        with contextlib.ExitStack() as stack:
+            if not args.no_baseline:
+                sides["before"] = stack.enter_context(checkout(REPO, args.baseline))
+            samples: dict[str, list[dict]] = {name: [] for name in sides}
+            for _ in range(args.repeat):
+                for name, root in sides.items():
+                    samples[name].append(run_side(root, args, os.path.join(scratch, name)))
         csv = {name: Path(scratch, name, "results.csv").read_bytes() for name in sides}
     finally:
-        if worktree is not None:
-            subprocess.run(
-                ["git", "-C", REPO, "worktree", "remove", "--force", worktree],
-                check=False,
-                capture_output=True,
-            )
         shutil.rmtree(scratch, ignore_errors=True)
     best = {
         name: {key: min(s[key] for s in runs) for key in runs[0]} for name, runs in samples.items()

@@ -10,9 +10,11 @@ root. Standard library only.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import os
+import subprocess
 import tempfile
 
 FOLDERS = ("robot", "environment", "orchestrator")
@@ -49,3 +51,24 @@ def import_from(root: str, new: str, old: str):
 def cli_module(root: str) -> str:
     """The module that is the `swarm` command in the checkout at ``root``."""
     return "swarm.orchestrator.cli" if namespaced(root) else "orchestrator.cli"
+
+
+@contextlib.contextmanager
+def checkout(repo: str, revision: str):
+    """A temporary git worktree of ``revision`` of ``repo`` (detached), removed afterwards:
+    a benchmark's baseline side."""
+    path = tempfile.mkdtemp(prefix="swarm-baseline-")
+    os.rmdir(path)  # git creates it
+    subprocess.run(
+        ["git", "-C", repo, "worktree", "add", "--detach", path, revision],
+        check=True,
+        capture_output=True,
+    )
+    try:
+        yield path
+    finally:
+        subprocess.run(
+            ["git", "-C", repo, "worktree", "remove", "--force", path],
+            check=False,
+            capture_output=True,
+        )
