@@ -95,6 +95,9 @@ def free_tcp_port() -> int:
         return probe.getsockname()[1]
 
 
+HUB_DATA_QUEUE = 16  # batches a hub's link may hold at data priority (Zenoh's default: 2)
+
+
 def make_config(
     mode: str,
     *,
@@ -153,6 +156,12 @@ def make_config(
         # nothing to scout for, the scouting delay (500 ms) would only slow open().
         _insert(config, "scouting/gossip/autoconnect", {"router": [], "peer": []})
         _insert(config, "scouting/delay", 0)
+        # A DROP put waits 1 ms for room in its link's queue, 2 batches by default, and an
+        # express put takes a batch of its own: a watcher's link, which carries the world,
+        # the status and every robot's choice, lost a world now and then on a loaded host.
+        # 16 batches ride out a TX thread kept off the CPU; a dead link still fills them and
+        # then costs each put its 1 ms (the batches are allocated only when used).
+        _insert(config, "transport/link/tx/queue/size/data", HUB_DATA_QUEUE)
     if lease_ms is not None:
         _insert(config, "transport/link/tx/lease", int(lease_ms))
         # A BLOCK put to a dead link waits this long before the transport is closed (5 s by

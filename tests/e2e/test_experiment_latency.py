@@ -86,9 +86,11 @@ def test_a_small_latency_grid_matches_swarm_sim_and_emulates_a_level(swarm, tmp_
         assert int(r["matched_lag"]) == int(stale["mean"] + 0.5)
         assert r["inside_mapped"] in ("True", "False") and r["inside_matched"] in ("True", "False")
         assert int(r["stalled_robots"]) >= 0 and float(r["rho_effective"]) > 0
-        # 4 robots keep --tick-ms 20 here: the host's verdict, no retry, nothing left out
-        assert r["host_kept_up"] == "True" and float(r["host_tick_ms"]) == 20, r
-        assert int(r["host_retried"]) == int(r["host_left_out"]) == 0
+        # 4 robots keep --tick-ms 20 on a quiet host; one short of CPU (a CI runner) may not,
+        # and then the run is made once more, slower, and counts: never left out
+        retried = int(r["host_retried"])
+        assert r["host_kept_up"] == "True" and int(r["host_left_out"]) == 0, r
+        assert float(r["host_tick_ms"]) == 20 if not retried else float(r["host_tick_ms"]) >= 40
         assert float(r["host_tick_ms_p50"]) >= 20 and float(r["host_answered"]) > 0.9
     report = (out / "REPORT.md").read_text()
     assert "| threshold/max | 3 | 1, 2 |" in report and "2 emulated cells, " in report

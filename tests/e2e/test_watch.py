@@ -51,6 +51,16 @@ class Terminal:
         return ANSI.sub("", b"".join(self.chunks).decode(errors="replace"))
 
 
+def _the_logs_worlds(live: list[dict], logged: list[dict]) -> None:
+    """Every world a Foxglove client got live is the log's, in order and whole. The hub's
+    sends to watchers drop rather than wait (a watcher must never stall the tick), so on a
+    host short of CPU one may be missed: a couple at most."""
+    by_tick = {w["tick"]: w for w in logged}
+    ticks = [w["tick"] for w in live]
+    assert ticks == sorted(set(ticks)) and all(by_tick.get(w["tick"]) == w for w in live)
+    assert len(logged) - len(live) <= 2, (ticks, len(logged))
+
+
 def _wait_for(predicate, timeout_s: float, what: str) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -126,7 +136,7 @@ def test_foxglove_serves_a_lockstep_run_live_as_its_log_has_it(swarm, tmp_path):
         client.close()
     log = tmp_path / "logs" / "fx.mcap"
     logged = [m.data for m in iter_messages(log, topics="/world")]
-    assert client.of("/world") == logged  # every tick, in order, as the log has it
+    _the_logs_worlds(client.of("/world"), logged)
     assert logged[-1]["loads"] == [0, 0, 0, 0]
     world = client.channels["/world"]
     assert (world["schemaName"], world["encoding"], world["schemaEncoding"]) == (
@@ -165,7 +175,7 @@ def test_watch_serves_foxglove_for_a_run_it_did_not_start(swarm, tmp_path):
     finally:
         client.close()
     logged = [m.data for m in iter_messages(tmp_path / "logs" / "wf.mcap", topics="/world")]
-    assert client.of("/world") == logged
+    _the_logs_worlds(client.of("/world"), logged)
     assert client.of("/status")[-1]["phase"] == "done"
     assert not swarm.leftovers()
 
