@@ -13,6 +13,7 @@ that counted for a tick (in time, or late) are work.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from functools import lru_cache
 
@@ -208,14 +209,24 @@ def oracle_makespan(cfg: RunConfig, algorithm: str = "oracle") -> float | None:
     return float(result.makespan[0]) if result.cleared[0] else None
 
 
+def _within(cfg: RunConfig, ticks: int) -> RunConfig:
+    """``cfg`` with no more than ``ticks`` ticks (at least one)."""
+    most = max(1, min(cfg.world.max_ticks, ticks))
+    return cfg.with_(world=dataclasses.replace(cfg.world, max_ticks=most))
+
+
 def run_measures(run: RunLog, *, with_series: bool = True) -> dict:
     """Every measure of one run, JSON-ready."""
     cfg, s = run.config, series(run)
     cleared, makespan = clearing(cfg, s["tick"], s["loads"])
     n = makespan if cleared else len(s["tick"])  # the ticks that count, as in the simulator
-    optimum = oracle_makespan(cfg.with_(faults=FaultModel()))  # what the faults took, too
-    aware = oracle_makespan(cfg) if cfg.faults is not None and cfg.faults.any else None
-    timed = None if cfg.timing.default else oracle_makespan(cfg, "oracle_timing")
+    # a run that did not clear (stopped, or at --max-ticks) is measured against the oracles
+    # within the ticks it had: none of them past those, where an interrupted run of a long
+    # --max-ticks would have the oracle simulate, for nothing, every tick it never reached
+    bounded = cfg if cleared else _within(cfg, n)
+    optimum = oracle_makespan(bounded.with_(faults=FaultModel()))  # what the faults took, too
+    aware = oracle_makespan(bounded) if cfg.faults is not None and cfg.faults.any else None
+    timed = None if cfg.timing.default else oracle_makespan(bounded, "oracle_timing")
     out = {
         "file": run.path,
         "source": run.source,

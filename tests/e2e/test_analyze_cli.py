@@ -9,35 +9,37 @@ import pytest
 
 from swarm.environment.log.recorder import Recorder
 from swarm.orchestrator.config import RunConfig
+from tests.e2e.conftest import Swarm
 
 PNG = b"\x89PNG\r\n\x1a\n"
 SMALL = ("--robots", "6", "--loads", "20,10,15,5")
 
 
-@pytest.fixture
-def logs(swarm, tmp_path):
-    """Two simulated logs per selection rule, and what `swarm sim --json` said about each."""
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Two simulated logs per selection rule, and what `swarm sim --json` said about each
+    (made once: the tests only read them)."""
+    root = tmp_path_factory.mktemp("sims")
+    swarm = Swarm(root)
     said = {}
-    for rule in ("max", "random"):
-        (tmp_path / rule).mkdir()
-        for seed in (1, 2):
-            out = tmp_path / rule / f"s{seed}.mcap"
-            done = swarm.run(
-                "sim",
-                "--runs",
-                "1",
-                "--seed",
-                str(seed),
-                "--selection",
-                rule,
-                *SMALL,
-                "--out",
-                str(out),
-                "--json",
-            )
-            assert done.returncode == 0, done.stderr
-            said[out] = json.loads(done.stdout)
+    try:
+        for rule in ("max", "random"):
+            (root / rule).mkdir()
+            for seed in (1, 2):
+                out = root / rule / f"s{seed}.mcap"
+                done = swarm.run(
+                    *("sim", "--runs", "1", "--seed", str(seed), "--selection", rule, *SMALL),
+                    *("--out", str(out), "--json"),
+                )
+                assert done.returncode == 0, done.stderr
+                said[out] = json.loads(done.stdout)
+    finally:
+        swarm.kill_all()
     return said
+
+
+def _dir(logs, rule: str) -> str:
+    return str(next(p.parent for p in logs if p.parent.name == rule))
 
 
 def test_analyze_json_reproduces_the_simulator(swarm, logs):
@@ -60,15 +62,15 @@ def test_analyze_json_reproduces_the_simulator(swarm, logs):
 
 
 def test_analyze_prints_tables_and_draws_a_plot(swarm, logs, tmp_path):
-    done = swarm.run("analyze", str(tmp_path / "max"), "--plot", str(tmp_path / "loads.png"))
+    done = swarm.run("analyze", _dir(logs, "max"), "--plot", str(tmp_path / "loads.png"))
     assert done.returncode == 0, done.stderr
     assert "makespan" in done.stdout and "95% CI" in done.stdout
     png = (tmp_path / "loads.png").read_bytes()
     assert png.startswith(PNG) and len(png) > 10_000
 
 
-def test_compare_gives_differences_with_intervals(swarm, logs, tmp_path):
-    done = swarm.run("compare", str(tmp_path / "max"), str(tmp_path / "random"), "--json")
+def test_compare_gives_differences_with_intervals(swarm, logs):
+    done = swarm.run("compare", _dir(logs, "max"), _dir(logs, "random"), "--json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert (out["n_a"], out["n_b"]) == (2, 2)
@@ -77,7 +79,7 @@ def test_compare_gives_differences_with_intervals(swarm, logs, tmp_path):
         rows["makespan"]["b"] - rows["makespan"]["a"]
     )
     assert len(rows["makespan"]["ci95"]) == 2
-    text = swarm.run("compare", str(tmp_path / "max"), str(tmp_path / "random"))
+    text = swarm.run("compare", _dir(logs, "max"), _dir(logs, "random"))
     assert text.returncode == 0 and "B - A" in text.stdout
 
 

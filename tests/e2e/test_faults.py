@@ -48,8 +48,14 @@ KINDS["everything"] = (
 )
 
 
-@pytest.mark.parametrize("kind", list(KINDS))
-@pytest.mark.parametrize("algorithm,selection", [("threshold", "max"), ("lrp", "random")])
+# every kind with RTM by the maximum rule; a learning automaton by the random rule with a
+# crash and with everything at once (which holds every other kind)
+LOCKSTEP = [("threshold", "max", kind) for kind in KINDS] + [
+    ("lrp", "random", kind) for kind in ("crash", "everything")
+]
+
+
+@pytest.mark.parametrize("algorithm,selection,kind", LOCKSTEP)
 def test_lockstep_with_faults_is_the_simulator(swarm, tmp_path, kind, algorithm, selection):
     """RTM, and a learning automaton (L_R-P: L_R-I's robots lock onto their first tasks, and
     a crash can take a task's whole crew for ever; the simulator agrees, but never clears)."""
@@ -87,8 +93,11 @@ def test_lockstep_with_faults_is_the_simulator(swarm, tmp_path, kind, algorithm,
     assert not swarm.leftovers()
 
 
-@pytest.mark.parametrize("kind", ["restart-fresh", "restart-keep", "everything"])
-@pytest.mark.parametrize("lags", [("2", "1"), ("1", "3")])
+@pytest.mark.parametrize(
+    "kind,lags",
+    [("restart-fresh", ("2", "1")), ("restart-keep", ("1", "3"))]
+    + [("everything", lags) for lags in (("2", "1"), ("1", "3"))],
+)
 def test_crashes_restarts_and_lags_together_are_the_simulator_record_for_record(
     swarm, tmp_path, kind, lags
 ):

@@ -158,6 +158,36 @@ def test_a_torn_log_is_analysed_with_a_warning_and_recovers(tmp_path):
     }
 
 
+def test_a_run_that_did_not_clear_meets_the_oracle_within_the_ticks_it_had(tmp_path, monkeypatch):
+    """A run of a long --max-ticks stopped early (a torn log): the oracle simulates no tick
+    past the run's last (it once simulated all 100000), and its makespan is there when it
+    cleared within them."""
+    path = tmp_path / "whole.mcap"
+    write_sim_log(
+        config("threshold", "random", robots=20, loads=(200, 400, 600, 800), max_ticks=100_000),
+        path,
+    )
+    whole = analysis.run_measures(analysis.read_run(path))
+    asked = []
+    oracle = measures.oracle_makespan
+
+    def spy(cfg, algorithm="oracle"):
+        asked.append(cfg.world.max_ticks)
+        return oracle(cfg, algorithm)
+
+    monkeypatch.setattr(measures, "oracle_makespan", spy)
+    data, seen = path.read_bytes(), set()
+    for share in (0.06, 0.5):  # stopped before the oracle would have cleared, then after
+        torn = tmp_path / f"torn{share}.mcap"
+        torn.write_bytes(data[: int(len(data) * share)])
+        with pytest.warns(TornLogWarning):
+            m = analysis.run_measures(analysis.read_run(torn))
+        assert 0 < m["ticks"] < whole["ticks"] and not m["cleared"] and asked[-1] == m["ticks"]
+        assert m["optimum"] == (whole["optimum"] if whole["optimum"] <= m["ticks"] else None)
+        seen.add(m["optimum"] is None)
+    assert seen == {True, False} and whole["cleared"] and max(asked) < whole["ticks"]
+
+
 def test_bad_logs_raise_log_errors_naming_the_file(tmp_path):
     with pytest.raises(LogError, match="missing.mcap"):
         analysis.read_run(tmp_path / "missing.mcap")

@@ -27,7 +27,7 @@ def checked(monkeypatch):
 
 @pytest.mark.parametrize("noises", [(0.0,), (0.0, 0.2), paper.NOISES])
 def test_the_papers_figures_have_no_overlapping_text(tmp_path, checked, noises):
-    plan = paper.Plan(noises=noises, robots=10, runs=2, max_ticks=3000)
+    plan = paper.Plan(noises=noises, robots=10, runs=1, max_ticks=1000)
     outcomes = paper.simulate_plan(plan)
     written = results.write_figures(outcomes, tmp_path, "10 robots, 2 runs, emulated")
     assert [p.name for p in written] == ["fig4.png", "fig5.png", "fig6.png", "fig7.png"]

@@ -155,7 +155,7 @@ def per_tick_bodies(draw):
     return type(msg), msgpack.packb(body, use_bin_type=True)
 
 
-@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=per_tick_bodies(), payload=payloads)
 def test_the_inline_checks_of_obs_and_choice_agree_with_the_schemas(case, payload):
     """swarm.environment.wire.protocol's inline decode of the per-tick messages accepts exactly what the

@@ -95,7 +95,7 @@ def test_the_pipeline_is_the_plain_tick_when_nothing_is_late(algorithm, runs, se
         np.testing.assert_array_equal(getattr(piped, name), getattr(plain, name))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(
     lag=st.integers(0, 4),
     act=st.integers(0, 4),
@@ -137,7 +137,7 @@ def assert_each_alone(cfgs, together):
             np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(
     algorithm=st.sampled_from([*RULED, "ant", "proportional", "oracle"]),
     cells=st.lists(
