@@ -17,6 +17,7 @@ import pytest
 from swarm.orchestrator.analysis.logread import LogError, TornLogWarning, iter_messages
 
 SWARM = [sys.executable, "-m", "swarm.orchestrator.cli"]
+SCAN_S = 0.25  # how often a wait notes the processes below the one it waits for
 
 
 def _descendants(pid: int) -> set[int]:
@@ -101,8 +102,11 @@ class Swarm:
     def wait(self, proc: subprocess.Popen, timeout: float = 120) -> subprocess.CompletedProcess:
         """Wait for ``proc``, noting every process below it on the way (to check none is left)."""
         deadline = time.monotonic() + timeout
+        scanned = 0.0
         while proc.poll() is None:
-            self.seen |= _descendants(proc.pid)
+            if time.monotonic() - scanned >= SCAN_S:  # reading all of /proc costs CPU the
+                self.seen |= _descendants(proc.pid)  # processes under test need
+                scanned = time.monotonic()
             if time.monotonic() > deadline:
                 stderr = _read(proc.files[1])
                 self.kill_all()

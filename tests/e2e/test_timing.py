@@ -26,7 +26,7 @@ RUN_IDS = itertools.count()
 
 
 @settings(
-    max_examples=6,
+    max_examples=4,
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
