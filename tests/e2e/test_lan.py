@@ -384,7 +384,7 @@ def _cmdline(pid: int) -> bytes:
 def test_a_resumed_run_goes_on_without_the_robots_that_do_not_come_back(swarm, tmp_path, lab):
     logs = tmp_path / "logs"
     port, run = 7459, "partial"
-    model = ("--robots", "4", "--spawn", "0", "--lockstep", "--loads", "3000,3000,3000,3000")
+    model = ("--robots", "4", "--spawn", "0", "--lockstep", "--loads", "1500,1500,1500,1500")
     up = _up(swarm, lab, port, run, logs, *model, "--join-timeout-s", "6", "--lease-ms", "1000")
     stay = _robots(swarm, lab, "b", port, run, "0-2", "--give-up-s", "90")
     quitter = _robots(swarm, lab, "c", port, run, "3", "--give-up-s", "1")

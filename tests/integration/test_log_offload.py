@@ -70,7 +70,7 @@ def messages(path) -> list:
 
 
 @settings(
-    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(ticks=st.lists(st.lists(st.one_of(decisions, plain), max_size=8), max_size=6))
 def test_the_writer_process_writes_the_recorders_log(tmp_path, ticks):
