@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 
 from swarm.environment.bus import session as bus
-from swarm.environment.bus.liveliness import Tokens
+from swarm.environment.bus.liveliness import NEWS_MAX, Tokens
 from swarm.environment.hub.counters import Counters
 from swarm.environment.hub.intake import Intake
 from swarm.environment.hub.journal import Journal
@@ -57,7 +57,11 @@ class Roster:
     def poll(self, tick: int) -> list[int]:
         """Take the liveliness news; returns the members that left."""
         left = []
-        for robot, alive in self.tokens.poll():
+        news = self.tokens.poll()
+        if self.tokens.dropped:  # a flood of tokens: counted and logged, never queued
+            why = f"{self.tokens.dropped} liveliness news items past {NEWS_MAX} waiting"
+            self.intake.reject(None, "token", "flood", why, tick, time.monotonic())
+        for robot, alive in news:
             self.membership.token(robot, alive)
             if not alive and robot in self.membership:
                 self.membership.remove(robot, tick, "liveliness token gone")

@@ -159,6 +159,43 @@ def test_liveliness_token_seen_then_seen_gone_after_sigkill(hub, spawn):
     print(f"\nliveliness: SIGKILLed client seen gone after {1e3 * seen_gone_s:.1f} ms")
 
 
+def test_the_environments_token_news_is_bounded_whatever_a_client_declares(hub):
+    """A client declares and undeclares robot tokens far faster than anyone takes the news:
+    one robot's flapping folds to its last words; 200 robots' tokens past room are counted
+    as dropped, not queued; the environment's own token and strangers' keys are passed over."""
+    from swarm.environment.bus.liveliness import Tokens
+    from swarm.environment.wire import protocol as wire
+
+    session, address = hub
+    run = "r" + uuid.uuid4().hex[:8]
+    woken = threading.Event()
+    tokens = Tokens(session, run, woken.set, most=16)
+    client = bus.open_session(bus.make_config("client", connect=[address]))
+    try:
+        liveliness = client.liveliness()
+        for _ in range(100):
+            liveliness.declare_token(wire.alive_key(run, 3)).undeclare()
+        held = [liveliness.declare_token(wire.alive_key(run, 3))]
+        held.append(liveliness.declare_token(wire.alive_key(run, "env")))
+        held.append(liveliness.declare_token(f"{wire.PREFIX}/{run}/alive/not-a-robot"))
+        deadline = time.monotonic() + WAIT_S
+        news, dropped = [], 0
+        while (3, True) not in news[-1:] and time.monotonic() < deadline:
+            time.sleep(0.2)
+            news += tokens.poll()
+        assert woken.is_set() and set(news) == {(3, False), (3, True)} and len(news) <= 16
+        assert news[-1] == (3, True) and tokens.dropped == 0
+        held += [liveliness.declare_token(wire.alive_key(run, r)) for r in range(10, 210)]
+        deadline = time.monotonic() + WAIT_S
+        while (len(news) < 200 and dropped == 0) and time.monotonic() < deadline:
+            time.sleep(0.5)
+            news, dropped = tokens.poll(), tokens.dropped
+        assert 8 < len(news) <= 16 and dropped > 0 and len(news) + dropped <= 200, (news, dropped)
+    finally:
+        tokens.undeclare()
+        client.close()
+
+
 def test_client_without_router_raises_bus_error_naming_endpoint():
     address = bus.endpoint("127.0.0.1", bus.free_tcp_port())  # nothing listens there
     started = time.perf_counter()
