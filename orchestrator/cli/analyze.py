@@ -194,12 +194,15 @@ def compare(
     b: Annotated[Path, typer.Argument(help="Changed: a run log or a directory of them.")],
     fmt: FormatOpt = None,
     json_out: JsonOpt = False,
+    pki_dir: PkiOpt = None,
 ) -> None:
     """The difference B - A of every measure, with its 95% Welch interval."""
     from swarm.orchestrator.stats import welch
 
     fmt = output_format(fmt, json_out)
-    runs_a, runs_b = analyse_paths([a], with_series=False), analyse_paths([b], with_series=False)
+    ca = _authority(pki_dir)
+    runs_a = analyse_paths([a], with_series=False, ca=ca)
+    runs_b = analyse_paths([b], with_series=False, ca=ca)
     emulated = any(r["source"] == "emulator" for r in runs_a + runs_b)
     faults = any(r.get("optimum_faults") is not None for r in runs_a + runs_b)
     timed = any(r.get("optimum_timing") is not None for r in runs_a + runs_b)
@@ -231,6 +234,7 @@ def compare(
             }
         )
     result = {"a": str(a), "b": str(b), "n_a": len(runs_a), "n_b": len(runs_b), "measures": rows}
+    result["pki"] = None if ca is None else str(ca)
     from swarm.orchestrator.cli import tables
 
     if fmt is Format.json:

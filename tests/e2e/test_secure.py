@@ -154,4 +154,10 @@ def test_a_secure_run_admits_only_its_robots_each_as_itself(swarm, tmp_path):
     assert verified.returncode == 0 and "signed by the run's environment" in verified.stdout
     foreign = swarm.run("log", "verify", str(path), "--pki", str(tmp_path / "other"))
     assert foreign.returncode == 1 and "not issued by" in foreign.stdout
+    # compare, as analyze, reads only logs the authority signed when given --pki
+    compared = swarm.run("compare", str(path), str(path), "--pki", str(tmp_path / "pk"), "--json")
+    assert compared.returncode == 0, compared.stderr
+    assert json.loads(compared.stdout)["pki"] == str(tmp_path / "pk" / "ca.pem")
+    refused = swarm.run("compare", str(path), str(path), "--pki", str(tmp_path / "other"))
+    assert refused.returncode == 1 and "--pki: only logs its authority signed" in refused.stderr
     assert not swarm.leftovers()
