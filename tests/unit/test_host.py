@@ -107,7 +107,8 @@ def test_the_asynchronous_clock_keeps_its_rate_and_never_shrinks_a_window(works,
         now += work  # the hub's own work before the window opens (close, sends, log)
         due = host.deadline(last, now, period)
         assert due - now >= host.BEHIND * period - 1e-12  # the robots' window
-        if last is not None and last + period - now >= host.BEHIND * period:
+        # (the comparison as deadline makes it: at the boundary, rounding picks the branch)
+        if last is not None and last + period >= now + host.BEHIND * period:
             assert due == last + period  # kept: the period, to the clock
         else:
             assert due == now + period  # fell behind (or first): a whole window, no catch-up
