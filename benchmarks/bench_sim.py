@@ -25,7 +25,6 @@ The machine is shared: the load average is printed with the figures.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import subprocess
@@ -157,16 +156,10 @@ def main() -> None:
     if args.measure:  # the child: import the simulator under --root and print one JSON line
         print(json.dumps(measure(args.root, args.robots, args.runs, args.ticks)))
         return
-    from source_tree import checkout
+    from source_tree import alternate
 
-    sides = {"after": REPO}
-    with contextlib.ExitStack() as stack:
-        if not args.no_baseline:
-            sides["before"] = stack.enter_context(checkout(REPO, args.baseline))
-        samples: dict[str, list[dict]] = {name: [] for name in sides}
-        for _ in range(args.repeat):
-            for name, root in sides.items():
-                samples[name].append(run_side(root, args))
+    baseline = None if args.no_baseline else args.baseline
+    samples = alternate(REPO, baseline, args.repeat, lambda _name, root: run_side(root, args))
     results = {
         name: {
             "throughput": best([s["throughput"] for s in runs], higher_is_better=True),

@@ -28,7 +28,6 @@ The machine is shared: the load average is printed with the figures.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import shutil
@@ -117,19 +116,16 @@ def main() -> None:
     if args.measure:  # the child: import the simulator under --root and print one JSON line
         print(json.dumps(measure(args.root, args.runs)))
         return
-    from source_tree import checkout
+    from source_tree import alternate
 
-    sides = {"after": REPO}
+    baseline = None if args.no_baseline else args.baseline
     scratch = tempfile.mkdtemp(prefix="swarm-sweep-")
     try:
-        with contextlib.ExitStack() as stack:
-            if not args.no_baseline:
-                sides["before"] = stack.enter_context(checkout(REPO, args.baseline))
-            samples: dict[str, list[dict]] = {name: [] for name in sides}
-            for _ in range(args.repeat):
-                for name, root in sides.items():
-                    samples[name].append(run_side(root, args, os.path.join(scratch, name)))
-        csv = {name: Path(scratch, name, "results.csv").read_bytes() for name in sides}
+        samples = alternate(
+            REPO, baseline, args.repeat,
+            lambda name, root: run_side(root, args, os.path.join(scratch, name)),
+        )  # fmt: skip
+        csv = {name: Path(scratch, name, "results.csv").read_bytes() for name in samples}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     best = {

@@ -72,3 +72,18 @@ def checkout(repo: str, revision: str):
             check=False,
             capture_output=True,
         )
+
+
+def alternate(repo: str, baseline: str | None, repeat: int, run) -> dict[str, list]:
+    """``run(name, root)`` for each side, the sides alternating ``repeat`` times: "after"
+    (the tree at ``repo``) and, unless ``baseline`` is None, "before" (a checkout of that
+    revision, removed afterwards). Each side's results, in order."""
+    sides = {"after": repo}
+    with contextlib.ExitStack() as stack:
+        if baseline is not None:
+            sides["before"] = stack.enter_context(checkout(repo, baseline))
+        samples: dict[str, list] = {name: [] for name in sides}
+        for _ in range(repeat):
+            for name, root in sides.items():
+                samples[name].append(run(name, root))
+    return samples
