@@ -79,6 +79,7 @@ class Tokens:
     def __init__(self, session, run_id: str, wake, most: int = NEWS_MAX) -> None:
         self.run_id, self._wake = run_id, wake
         self.news = TokenNews(most)
+        self.dropped = 0  # items the last poll lost to a flood (TokenNews.dropped)
         self.subscriber = session.liveliness().declare_subscriber(
             f"{wire.PREFIX}/{run_id}/alive/*", self._on_sample, history=True
         )
@@ -95,8 +96,6 @@ class Tokens:
         """(robot, alive) for every token that appeared or went since the last poll."""
         news, self.dropped = self.news.take()
         return news
-
-    dropped = 0  # items the last poll lost to a flood (TokenNews.dropped)
 
     def undeclare(self) -> None:
         self.subscriber.undeclare()
