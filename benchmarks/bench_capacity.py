@@ -22,11 +22,7 @@ import subprocess
 import sys
 import tempfile
 
-
-def swarm_command() -> list[str]:
-    """The ``swarm`` beside this Python (what a user runs), else ``python -m``."""
-    found = shutil.which("swarm", path=os.path.dirname(sys.executable))
-    return [found] if found else [sys.executable, "-m", "swarm.orchestrator.cli"]
+from source_tree import swarm_command
 
 
 def run(robots: int, tick_ms: float, ticks: int, delay_ms: str | None) -> dict:

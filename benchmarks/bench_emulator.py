@@ -230,7 +230,6 @@ def measure_emulator(
     it runs: VmRSS, and PSS, which shares copy-on-write pages fairly.
     """
     import json
-    import shutil
     import tempfile
 
     from swarm.orchestrator.analysis.logread import iter_messages
@@ -239,10 +238,10 @@ def measure_emulator(
     load = robots * total
     tmp = tempfile.mkdtemp(prefix="bench-emulator-")
     env = None
-    command = _swarm_command()
-    if source is not None:
-        from source_tree import cli_module, pythonpath
+    from source_tree import cli_module, pythonpath, swarm_command
 
+    command = swarm_command()
+    if source is not None:
         env = {**os.environ, "PYTHONPATH": pythonpath(source)}
         command = [sys.executable, os.path.join(tmp, "swarm")]  # as pip writes the entry point
         with open(command[1], "w") as f:
@@ -323,13 +322,6 @@ def measure_emulator(
     row["robot_pss_mb"] = pss[len(pss) // 2] if pss else float("nan")
     row["robots_sampled"] = len(memory)
     return row
-
-
-def _swarm_command() -> list[str]:
-    """The ``swarm`` command installed beside this Python (what a user runs), else
-    ``python -m swarm.orchestrator.cli``."""
-    found = shutil.which("swarm", path=os.path.dirname(sys.executable))
-    return [found] if found else [sys.executable, "-m", "swarm.orchestrator.cli"]
 
 
 def _cpu_per_tick(samples: list[tuple], times: list[int]) -> dict:

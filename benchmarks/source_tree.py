@@ -14,7 +14,9 @@ import contextlib
 import functools
 import importlib
 import os
+import shutil
 import subprocess
+import sys
 import tempfile
 
 FOLDERS = ("robot", "environment", "orchestrator")
@@ -46,6 +48,13 @@ def import_from(root: str, new: str, old: str):
     """Module ``new`` (its swarm.* name) of the checkout at ``root``, or ``old`` (its name
     before the namespace) in a checkout from before it."""
     return importlib.import_module(new if namespaced(root) else old)
+
+
+def swarm_command() -> list[str]:
+    """The ``swarm`` command installed beside this Python (what a user runs), else
+    ``python -m swarm.orchestrator.cli``: this tree's, when it is the one installed."""
+    found = shutil.which("swarm", path=os.path.dirname(sys.executable))
+    return [found] if found else [sys.executable, "-m", "swarm.orchestrator.cli"]
 
 
 def cli_module(root: str) -> str:
