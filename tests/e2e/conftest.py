@@ -41,6 +41,20 @@ def _descendants(pid: int) -> set[int]:
     return found
 
 
+HUB = b"-m\x00swarm.environment\x00"  # the environment's command line, not its log writer's
+
+
+def environments(pid: int) -> list[int]:
+    """The environment (hub) processes below ``pid``: `python -m swarm.environment`, not its
+    log writer (`-m swarm.environment.log.offload`)."""
+    found = []
+    for child in _descendants(pid):
+        with contextlib.suppress(OSError), open(f"/proc/{child}/cmdline", "rb") as f:
+            if HUB in f.read():
+                found.append(child)
+    return found
+
+
 def live_worlds(path: Path) -> list[dict]:
     """The /world records of a log still being written (torn until its run ends, as it should be)."""
     if not path.exists():

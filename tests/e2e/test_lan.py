@@ -23,7 +23,7 @@ from swarm.environment.wire import protocol as wire
 from swarm.orchestrator.analysis.logread import TornLogWarning, iter_messages, read_metadata
 from swarm.orchestrator.analysis.runlog import read_run, run_metadata
 from swarm.orchestrator.analysis.traces import trace_differences
-from tests.e2e.conftest import _descendants, live_worlds
+from tests.e2e.conftest import environments, live_worlds
 from tests.lanhosts import LabHosts, unavailable
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns]
@@ -327,8 +327,7 @@ def test_a_killed_environment_is_resumed_and_the_run_counts_every_tick_once(swar
     while len(live_worlds(path)) < 150 or not _checkpoints(path):
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.1)
-    hub = b"-m\x00swarm.environment\x00"  # the hub, not its log writer (.log.offload)
-    env = [p for p in _descendants(up.pid) if hub in _cmdline(p)]
+    env = environments(up.pid)
     assert len(env) == 1
     os.kill(env[0], signal.SIGKILL)
     first = swarm.wait(up, timeout=60)
@@ -373,14 +372,6 @@ def _checkpoints(path) -> list:
         return list(iter_messages(path, topics="/checkpoint")) if path.exists() else []
 
 
-def _cmdline(pid: int) -> bytes:
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return f.read()
-    except OSError:
-        return b""
-
-
 def test_a_resumed_run_goes_on_without_the_robots_that_do_not_come_back(swarm, tmp_path, lab):
     logs = tmp_path / "logs"
     port, run = 7459, "partial"
@@ -393,8 +384,7 @@ def test_a_resumed_run_goes_on_without_the_robots_that_do_not_come_back(swarm, t
     while len(live_worlds(path)) < 100 or not _checkpoints(path):
         assert time.monotonic() < deadline and up.poll() is None, "the run did not start"
         time.sleep(0.1)
-    hub = b"-m\x00swarm.environment\x00"  # the hub, not its log writer (.log.offload)
-    env = [p for p in _descendants(up.pid) if hub in _cmdline(p)]
+    env = environments(up.pid)
     os.kill(env[0], signal.SIGKILL)
     swarm.wait(up, timeout=60)
     gave_up = swarm.wait(quitter, timeout=60)

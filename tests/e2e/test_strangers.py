@@ -19,7 +19,7 @@ from swarm.environment.bus import session as bus
 from swarm.environment.wire import protocol as wire
 from swarm.orchestrator.analysis.logread import iter_messages
 from swarm.orchestrator.config import RunConfig
-from tests.e2e.conftest import _descendants
+from tests.e2e.conftest import environments
 
 pytestmark = pytest.mark.slow
 FLOOD = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_flood.py"
@@ -32,11 +32,9 @@ def _rss_mb(pid: int) -> float:
 
 
 def _environment(up: subprocess.Popen) -> int:
-    for pid in _descendants(up.pid):
-        with contextlib.suppress(OSError), open(f"/proc/{pid}/cmdline", "rb") as f:
-            if b"-m\x00swarm.environment\x00" in f.read():  # the hub, not its log writer
-                return pid
-    raise AssertionError("no environment process below swarm up")
+    found = environments(up.pid)
+    assert found, "no environment process below swarm up"
+    return found[0]
 
 
 class Status:
