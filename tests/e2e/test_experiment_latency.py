@@ -9,6 +9,7 @@ import json
 
 import pytest
 
+from swarm.environment.hub import host
 from swarm.environment.model.faults import FaultModel
 from swarm.environment.model.timing import Timing
 from swarm.environment.model.world import WorldParams
@@ -91,7 +92,12 @@ def test_a_small_latency_grid_matches_swarm_sim_and_emulates_a_level(swarm, tmp_
         retried = int(r["host_retried"])
         assert r["host_kept_up"] == "True" and int(r["host_left_out"]) == 0, r
         assert float(r["host_tick_ms"]) == 20 if not retried else float(r["host_tick_ms"]) >= 40
-        assert float(r["host_tick_ms_p50"]) >= 20 and float(r["host_answered"]) > 0.9
+        # the clock keeps a fixed rate (host.deadline): a tick after a late one is that much
+        # shorter, so the median sits at the period asked, either side of it (19.9 in a CI
+        # run at 20), never far below it
+        asked = float(r["host_tick_ms"])
+        assert 0.95 * asked <= float(r["host_tick_ms_p50"]) <= host.PERIOD_P50 * asked, r
+        assert float(r["host_answered"]) > 0.9
     report = (out / "REPORT.md").read_text()
     assert "| threshold/max | 3 | 1, 2 |" in report and "2 emulated cells, " in report
     assert "| threshold/max | 4 | static | " in report  # when the ratio passes 1.1 and 1.5
